@@ -1,0 +1,35 @@
+# Two commands do all set-up on a fresh machine:
+#   make demo   a recorded, summarized, plotted simulated swarm run
+#   make test   the whole test suite (what CI runs, via .ci/run)
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+OUT    ?= out/demo
+
+.PHONY: demo test lint bench figures clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test,dask,foxglove]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m agent.demo --out $(OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check agent simulator logs ground_station tests bench
+
+bench: $(STAMP)
+	$(PY) bench/run_all.py
+
+# Regenerates the few pictures committed under docs/img/.
+figures: $(STAMP)
+	$(PY) -m agent.figures docs/img
+
+clean:
+	rm -rf $(VENV) out *.egg-info

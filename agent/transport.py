@@ -1,0 +1,100 @@
+"""Zenoh sessions, configured the same way for every process (STYLE 10).
+
+Every process takes the same transport flags, added by `add_transport_args`: `--connect`,
+`--listen`, `--zenoh-config`. Sessions never listen on every interface and never scout by
+multicast (two unrelated test runs found each other that way): listen endpoints are explicit.
+
+Topology: one Zenoh router is the hub (the `mosquito run` launcher hosts it on loopback, or
+`mosquito router` runs one for several machines); every other process is a client that connects
+to it. Peers behind a router exchange nothing and peers that listen gossip into a full mesh that
+bypasses access control, so clients it is (see docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+from pathlib import Path
+
+import zenoh
+
+from agent.errors import TransportError
+
+DEFAULT_ROUTER_PORT = 7447
+
+
+def add_transport_args(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("transport (Zenoh)")
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on (repeatable); default: none")
+    g.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
+                   help="a Zenoh JSON5 config file, applied before the flags above")
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free a moment ago (for tests and the local launcher)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def make_config(
+    mode: str = "client",
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    config_file: Path | None = None,
+    extra: dict[str, object] | None = None,
+) -> zenoh.Config:
+    """A Zenoh config: the file (if any), then mode, endpoints, no multicast, no delays.
+
+    `extra` maps config paths ("transport/auth/usrpwd/user") to JSON values, applied last.
+    """
+    if mode not in ("client", "peer", "router"):
+        raise TransportError(f"zenoh mode {mode!r} must be client, peer or router")
+    try:
+        conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    except Exception as exc:  # zenoh raises ZError
+        raise TransportError(f"cannot read Zenoh config {config_file}: {exc}") from None
+    settings: dict[str, object] = {
+        "mode": mode,
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": False,
+        "scouting/delay": 0,
+        "listen/endpoints": list(listen or []),
+        "connect/endpoints": list(connect or []),
+    }
+    if mode == "client":
+        settings["connect/timeout_ms"] = 10_000
+        settings["listen/endpoints"] = []
+    settings.update(extra or {})
+    for path, value in settings.items():
+        try:
+            conf.insert_json5(path, json.dumps(value))
+        except Exception as exc:
+            raise TransportError(f"zenoh config {path} = {value!r} refused: {exc}") from None
+    return conf
+
+
+def open_session(conf: zenoh.Config) -> zenoh.Session:
+    """Open a session; a client that cannot reach its router raises TransportError."""
+    try:
+        return zenoh.open(conf)
+    except Exception as exc:
+        raise TransportError(
+            f"cannot open a Zenoh session ({exc}); is the router running and the --connect "
+            "endpoint right?"
+        ) from None
+
+
+def session_from_args(args: argparse.Namespace, mode: str = "client",
+                      extra: dict[str, object] | None = None) -> zenoh.Session:
+    """The session of a process started with `add_transport_args` flags."""
+    if mode == "client" and not args.connect:
+        raise TransportError(
+            "no --connect endpoint: give the router's address, e.g. "
+            f"--connect tcp/127.0.0.1:{DEFAULT_ROUTER_PORT} (`mosquito router` runs one)"
+        )
+    return open_session(make_config(mode, args.connect, args.listen, args.zenoh_config, extra))

@@ -1,0 +1,74 @@
+"""The vehicle model the world integrates: a planar double integrator with (A3) and latency.
+
+Pure numpy, broadcasting over leading batch axes, used unchanged by the world process (one swarm)
+and by the Monte Carlo engine (trials x guardians). Per tick of length dt:
+
+1. the command is saturated to ||a|| <= u_max (A3);
+2. it enters a pure delay line of round(delay_s / dt) ticks (Section IV-A: about 170 ms);
+3. a first-order lag with time constant lag_s acts on the delayed command (exact discretization);
+4. additive Gaussian noise (std accel_noise per axis) is added and (A3) applied again;
+5. position and velocity advance exactly for a constant acceleration over the tick (zero-order
+   hold): r += v dt + a dt^2 / 2, v += a dt.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.config import VehicleConfig
+from agent.control import saturate
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """State of a batch of vehicles; every array has leading batch shape B."""
+
+    pos: np.ndarray
+    """(B..., 2) [m]"""
+    vel: np.ndarray
+    """(B..., 2) [m/s]"""
+    acc: np.ndarray
+    """(B..., 2) acceleration applied during the last tick [m/s^2] (the lag's state)"""
+    pipe: np.ndarray
+    """(D, B..., 2) commands in the delay line, oldest first"""
+
+
+def delay_ticks(vehicle: VehicleConfig, dt: float) -> int:
+    return int(round(vehicle.delay_s / dt))
+
+
+def initial_state(pos: np.ndarray, vel: np.ndarray, vehicle: VehicleConfig, dt: float
+                  ) -> VehicleState:
+    pos = np.array(pos, dtype=float)
+    vel = np.array(vel, dtype=float)
+    d = delay_ticks(vehicle, dt)
+    return VehicleState(pos, vel, np.zeros_like(pos), np.zeros((d, *pos.shape)))
+
+
+def step(state: VehicleState, cmd: np.ndarray, vehicle: VehicleConfig, dt: float,
+         noise: np.ndarray | None = None) -> VehicleState:
+    """Advance every vehicle by one tick under its commanded acceleration `cmd` (B..., 2).
+
+    `noise`: (B..., 2) standard normal draws (scaled here by accel_noise), or None.
+    """
+    u = vehicle.u_max
+    a_cmd = saturate(cmd, u)  # (A3)
+    if state.pipe.shape[0] > 0:  # pure delay line
+        a_in = state.pipe[0]
+        pipe = np.concatenate([state.pipe[1:], a_cmd[None]], axis=0)
+    else:
+        a_in, pipe = a_cmd, state.pipe
+    if vehicle.lag_s > 0:  # first-order lag, exact for a held input
+        k = 1.0 - math.exp(-dt / vehicle.lag_s)
+        a = state.acc + k * (a_in - state.acc)
+    else:
+        a = a_in
+    a_eff = a
+    if noise is not None and vehicle.accel_noise > 0:
+        a_eff = saturate(a + vehicle.accel_noise * noise, u)
+    pos = state.pos + state.vel * dt + 0.5 * a_eff * dt * dt
+    vel = state.vel + a_eff * dt
+    return VehicleState(pos, vel, a, pipe)
