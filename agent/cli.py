@@ -1,6 +1,6 @@
 """The `mosquito` command line: one entry point, subcommands registered by each package.
 
-Each package keeps its own subcommands in a `commands.py` with a `register(subparsers)` function,
+Each package keeps its own subcommands in modules (`*_cmd.py`, `commands.py`) with a `register(subparsers)` function,
 so the CLI is assembled here without this module knowing their options. A subcommand's handler
 takes the parsed `argparse.Namespace` and returns an exit code. Errors derived from
 `MosquitoError` become one line on stderr and exit code 2; nothing else prints a traceback for a
@@ -19,10 +19,12 @@ from agent.errors import MosquitoError
 
 #: packages whose `commands.register(subparsers)` adds subcommands, in help order
 COMMAND_MODULES = (
-    "agent.commands",
-    "simulator.commands",
-    "logs.commands",
-    "ground_station.commands",
+    "agent.theory_cmd",  # theory
+    "simulator.run_cmd",  # run, world, agent, router, param
+    "simulator.sweep_cmd",  # sweep fig5 | fig6 | testbed
+    "logs.commands",  # record, replay, verify, analyze, plot, info
+    "logs.foxglove_cmd",  # export, animate
+    "ground_station.commands",  # ground-station, fake-motive, fake-arduino, hil
 )
 
 
