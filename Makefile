@@ -15,8 +15,16 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test,dask,foxglove]'
 	touch $(STAMP)
 
+# The main job: a 12-guardian fig5 swarm as real processes over Zenoh, recorded to MCAP, then
+# verified bit for bit, analysed and plotted. Outputs land in $(OUT)/ (ignored by git).
+MOSQUITO := $(VENV)/bin/mosquito
 demo: $(STAMP)
-	$(PY) -m agent.demo --out $(OUT)
+	mkdir -p $(OUT)
+	$(MOSQUITO) run --scenario fig5 --agents 12 --seed 1 --duration 20 --record $(OUT)/run.mcap
+	$(MOSQUITO) verify $(OUT)/run.mcap
+	$(MOSQUITO) analyze $(OUT)/run.mcap
+	$(MOSQUITO) plot $(OUT)/run.mcap -o $(OUT)/run.png
+	@echo "demo: recording $(OUT)/run.mcap, plot $(OUT)/run.png"
 
 test: $(STAMP)
 	$(PY) -m pytest -q
