@@ -119,12 +119,18 @@ def gamma_prop1(alpha):
     return _out(np.where(np.isnan(_alpha(alpha)), np.nan, 1.0))
 
 
-def gamma_cor1(alpha):
-    """The boundary of Cor. 1, eq. (7): Gamma = 2 / (1 - alpha) (NaN outside alpha in (0, 1))."""
-    return _out(2.0 / (1.0 - _alpha(alpha)))  # eq. (7)
+def gamma_cor1(alpha, gain_ratio=1.0):
+    """The boundary of Cor. 1, eq. (7): Gamma = 2 / (1 - alpha) (NaN outside alpha in (0, 1)).
+
+    `gain_ratio` k = c rho_a / u_max in (0, 1]: with v0 replaced by the bound that holds for the
+    gain c (`capture_speed_bound`, v0 sqrt(k)), the condition v_T < v0 sqrt(k) becomes
+    Gamma > 2 / (k (1 - alpha)). The paper's eq. (7) is the limit k = 1 of eq. (3).
+    """
+    k = np.asarray(gain_ratio, dtype=float)
+    return _out(2.0 / (k * (1.0 - _alpha(alpha))))  # eq. (7)
 
 
-def gamma_cor2(alpha):
+def gamma_cor2(alpha, gain_ratio=1.0):
     """The boundary of Cor. 2, eq. (8): Gamma = 2 / (sqrt(alpha / (1 + alpha)) + sqrt(1 - alpha))^2.
 
     Eq. (8) solved for Gamma (NaN outside alpha in (0, 1)). Over (0, 1) this curve lies
@@ -132,9 +138,13 @@ def gamma_cor2(alpha):
     above Prop. 1's Gamma = 1, and below Cor. 1's 2 / (1 - alpha) because
     sqrt(alpha / (1 + alpha)) + sqrt(1 - alpha) > sqrt(1 - alpha); both boundaries tend to 2 as
     alpha -> 0, and it tends to 4 as alpha -> 1.
+
+    `gain_ratio` k = c rho_a / u_max in (0, 1]: the proof of Cor. 2 with v0 sqrt(k) in place of
+    v0 (see `gamma_cor1`) gives 2 / (sqrt(alpha / (1 + alpha)) + sqrt(k (1 - alpha)))^2.
     """
     a = _alpha(alpha)
-    s = np.sqrt(a / (1.0 + a)) + np.sqrt(1.0 - a)
+    k = np.asarray(gain_ratio, dtype=float)
+    s = np.sqrt(a / (1.0 + a)) + np.sqrt(k * (1.0 - a))
     return _out(2.0 / s**2)  # eq. (8)
 
 
