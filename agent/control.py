@@ -49,9 +49,11 @@ def pursuit_beta(
     (the paper's Stewart's-theorem construction). Under eq. (3) and ||r_T/P|| <= rho_a we have
     |p| <= u_max, so that root lies in [0, 1] and is the largest admissible beta.
 
-    Outside that domain (|p| > u_max: the target is beyond u_max / c) no beta >= 0 meets eq. (4);
-    there beta is the one in [0, 1] that minimizes ||p + beta q|| and `pursuit_force` saturates
-    the result, so the force still never exceeds u_max.
+    Outside that domain (|p| > u_max: the target is beyond u_max / c) beta is still the larger
+    root where the quadratic has real roots (clipped to [0, 1]); where it has none, no beta meets
+    eq. (4) and beta is the one in [0, 1] that minimizes ||p + beta q|| (the double root at the
+    transition, so beta is continuous); `pursuit_force` saturates the result, so the force still
+    never exceeds u_max.
     """
     p = c * np.asarray(r_tp, dtype=float)
     q = b * np.asarray(v_tp, dtype=float)
@@ -60,14 +62,16 @@ def pursuit_beta(
     cc = _dot(p, p) - u_max * u_max
     full = p + q
     unsat = _dot(full, full) < u_max * u_max
-    disc = np.maximum(pq * pq - qq * cc, 0.0)
+    disc_raw = pq * pq - qq * cc
+    disc = np.maximum(disc_raw, 0.0)
     sq = np.sqrt(disc)
     safe_qq = np.where(qq > 0, qq, 1.0)
     # numerically stable larger root: (-pq + sq) / qq == -cc / (pq + sq)
     denom = pq + sq
-    root = np.where(pq > 0, -cc / np.where(denom > 0, denom, 1.0), (-pq + sq) / safe_qq)
+    with np.errstate(over="ignore"):  # subnormal denominators: the root is clipped below
+        root = np.where(pq > 0, -cc / np.where(denom > 0, denom, 1.0), (-pq + sq) / safe_qq)
     fallback = np.clip(-pq / safe_qq, 0.0, 1.0)
-    beta_star = np.where(cc <= 0, np.clip(root, 0.0, 1.0), fallback)
+    beta_star = np.where((cc <= 0) | (disc_raw >= 0), np.clip(root, 0.0, 1.0), fallback)
     return np.where(unsat | (qq == 0), 1.0, beta_star)
 
 
