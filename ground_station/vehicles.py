@@ -1,0 +1,323 @@
+"""The vehicles file: which Motive rigid body is which guardian, and how to fly it. TOML.
+
+Sections (see `vehicles/testbed.toml` for a commented example):
+
+- top level `scenario` (optional): the scenario preset or file the flight uses;
+- `[mocap]`: Motive server, multicast or unicast, ports, the NatNet version assumed until the
+  server info arrives, the axis convention (Y-up or Z-up), the origin O, the velocity filter
+  and the staleness timeout;
+- `[serial]`: baud rate, how long to wait for the Arduino's READY, the command timeout;
+- `[sticks]`: stick mapping defaults for every vehicle (`sticks.StickConfig` and its tables);
+- `[[vehicle]]`: one table per vehicle: guardian `id`, Motive `rigid_body` id, `serial` URL
+  (anything `serial.serial_for_url` opens), optional `name`, `yaw_offset_deg` and a
+  `[vehicle.sticks]` table merged over the defaults.
+
+Everything is checked before anything starts; a bad file is refused with a `ConfigError` naming
+the field, the value and the rule.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import ipaddress
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, get_args, get_origin, get_type_hints
+
+from agent.errors import ConfigError
+from ground_station.poses import Axis
+from ground_station.sticks import ChannelConfig, StickConfig
+
+VEHICLES_DIR = Path(__file__).with_name("vehicles")
+US_LIMITS = (800, 2200)
+"""pulse widths the firmware accepts [us]"""
+
+
+class MocapTransport(enum.StrEnum):
+    MULTICAST = "multicast"
+    UNICAST = "unicast"
+
+
+@dataclass(frozen=True)
+class MocapConfig:
+    server: str = "127.0.0.1"
+    """Motive host (the NatNet server) [IPv4]"""
+    local: str = "0.0.0.0"
+    """local interface to receive on [IPv4]"""
+    transport: MocapTransport = MocapTransport.MULTICAST
+    multicast_group: str = "239.255.42.99"
+    command_port: int = 1510
+    data_port: int = 1511
+    version: str = "4.1"
+    """NatNet version assumed until the server info says otherwise ("3.0" .. "4.1")"""
+    axis: Axis = Axis.Y_UP
+    origin: tuple[float, float] = (0.0, 0.0)
+    """world-frame position of Motive's origin relative to O, subtracted [m]"""
+    velocity_filter: float = 0.6
+    """alpha of the velocity low-pass, 1 = plain differences"""
+    timeout_s: float = 0.1
+    """a vehicle without a valid pose for this long is stale: failsafe sticks [s]"""
+    keepalive_s: float = 1.0
+    """unicast: keep-alive period [s]"""
+
+    @property
+    def natnet_version(self) -> tuple[int, int]:
+        major, minor = self.version.split(".")
+        return int(major), int(minor)
+
+
+@dataclass(frozen=True)
+class SerialConfig:
+    baud: int = 115200
+    ready_timeout_s: float = 5.0
+    """wait this long for the Arduino's READY after opening (opening resets a Nano) [s]"""
+    command_timeout_s: float = 0.25
+    """a vehicle without a fresh command for this long is stale: failsafe sticks [s]"""
+    keepalive_hz: float = 25.0
+    """failsafe and idle frames are repeated at this rate (the Arduino's own failsafe fires
+    after 100 ms of silence) [Hz]"""
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    id: int
+    """guardian id (0..N-1)"""
+    rigid_body: int
+    """Motive streaming id of its rigid body"""
+    serial: str
+    """serial URL of its Arduino (a device path, socket://host:port, ...)"""
+    name: str = ""
+    yaw_offset_deg: float = 0.0
+    """added to the heading measured from the rigid body's x axis [deg]"""
+    sticks: StickConfig = field(default_factory=StickConfig)
+
+
+@dataclass(frozen=True)
+class VehiclesConfig:
+    vehicles: tuple[VehicleSpec, ...]
+    mocap: MocapConfig = field(default_factory=MocapConfig)
+    serial: SerialConfig = field(default_factory=SerialConfig)
+    scenario: str | None = None
+
+    def by_rigid_body(self) -> dict[int, VehicleSpec]:
+        return {v.rigid_body: v for v in self.vehicles}
+
+    def with_serial(self, urls: list[str]) -> VehiclesConfig:
+        """A copy with the serial URLs replaced, in vehicle order (the --serial flags)."""
+        if len(urls) != len(self.vehicles):
+            raise ConfigError(
+                f"{len(urls)} --serial URL(s) given for {len(self.vehicles)} vehicles: give one "
+                "per [[vehicle]], in file order"
+            )
+        return dataclasses.replace(self, vehicles=tuple(
+            dataclasses.replace(v, serial=u) for v, u in zip(self.vehicles, urls, strict=True)))
+
+
+def vehicles_path(name_or_file: str | Path) -> Path:
+    path = Path(name_or_file)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"vehicles file {str(path)!r} does not exist")
+        return path
+    preset = VEHICLES_DIR / f"{name_or_file}.toml"
+    if not preset.is_file():
+        known = ", ".join(sorted(p.stem for p in VEHICLES_DIR.glob("*.toml")))
+        raise ConfigError(f"unknown vehicles file {str(name_or_file)!r}: give a TOML file or "
+                          f"one of {known}")
+    return preset
+
+
+def load_vehicles(name_or_file: str | Path) -> VehiclesConfig:
+    path = vehicles_path(name_or_file)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    try:
+        return vehicles_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def vehicles_from_dict(data: Mapping[str, Any]) -> VehiclesConfig:
+    known = {"scenario", "mocap", "serial", "sticks", "vehicle"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"unknown key(s) {', '.join(unknown)} at top level: allowed are "
+                          f"{', '.join(sorted(known))}")
+    scenario = data.get("scenario")
+    if scenario is not None and not isinstance(scenario, str):
+        raise ConfigError(f"scenario = {scenario!r} must be a string")
+    mocap = build(MocapConfig, data.get("mocap", {}), "mocap")
+    serial = build(SerialConfig, data.get("serial", {}), "serial")
+    defaults = data.get("sticks", {})
+    if not isinstance(defaults, Mapping):
+        raise ConfigError("[sticks] must be a table")
+    raw_vehicles = data.get("vehicle")
+    if not isinstance(raw_vehicles, list) or not raw_vehicles:
+        raise ConfigError("no [[vehicle]] tables: list at least one vehicle")
+    vehicles = []
+    for k, raw in enumerate(raw_vehicles):
+        where = f"vehicle[{k}]"
+        if not isinstance(raw, Mapping):
+            raise ConfigError(f"{where} must be a table")
+        raw = dict(raw)
+        raw["sticks"] = _merge(defaults, raw.get("sticks", {}), f"{where}.sticks")
+        vehicles.append(build(VehicleSpec, raw, where))
+    cfg = VehiclesConfig(tuple(vehicles), mocap, serial, scenario)
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: VehiclesConfig) -> None:
+    m, s = cfg.mocap, cfg.serial
+    for name in ("server", "local", "multicast_group"):
+        value = getattr(m, name)
+        try:
+            addr = ipaddress.IPv4Address(value)
+        except ValueError:
+            raise ConfigError(f"mocap.{name} = {value!r} must be an IPv4 address") from None
+        if name == "multicast_group" and not addr.is_multicast:
+            raise ConfigError(f"mocap.multicast_group = {value!r} is not a multicast address "
+                              "(Motive's default is 239.255.42.99)")
+    for name in ("command_port", "data_port"):
+        _range(f"mocap.{name}", getattr(m, name), 1, 65535)
+    if m.version not in ("3.0", "3.1", "4.0", "4.1"):
+        raise ConfigError(f"mocap.version = {m.version!r} must be one of 3.0, 3.1, 4.0, 4.1")
+    _range("mocap.velocity_filter", m.velocity_filter, 1e-6, 1.0)
+    _positive("mocap.timeout_s", m.timeout_s)
+    _positive("mocap.keepalive_s", m.keepalive_s)
+    _range("serial.baud", s.baud, 300, 2_000_000)
+    _positive("serial.ready_timeout_s", s.ready_timeout_s)
+    _positive("serial.command_timeout_s", s.command_timeout_s)
+    if not 10.0 < s.keepalive_hz <= 500.0:
+        raise ConfigError(f"serial.keepalive_hz = {s.keepalive_hz} must be in (10, 500]: the "
+                          "Arduino falls back to failsafe after 100 ms without a frame")
+    seen: dict[str, dict] = {"id": {}, "rigid_body": {}, "serial": {}}
+    for k, v in enumerate(cfg.vehicles):
+        where = f"vehicle[{k}]"
+        _range(f"{where}.id", v.id, 0, 999)
+        _range(f"{where}.rigid_body", v.rigid_body, 1, 2**31 - 1)
+        if not v.serial:
+            raise ConfigError(f"{where}.serial is empty: give the Arduino's port or URL")
+        for key in seen:
+            value = getattr(v, key)
+            if value in seen[key]:
+                raise ConfigError(f"{where}.{key} = {value!r} is already used by "
+                                  f"vehicle[{seen[key][value]}]")
+            seen[key][value] = k
+        validate_sticks(v.sticks, f"{where}.sticks")
+
+
+def validate_sticks(st: StickConfig, where: str) -> None:
+    _range(f"{where}.full_tilt_deg", st.full_tilt_deg, 1.0, 80.0)
+    _range(f"{where}.max_tilt_deg", st.max_tilt_deg, 0.0, st.full_tilt_deg)
+    _positive(f"{where}.gravity", st.gravity)
+    if st.n_channels > 8:
+        raise ConfigError(f"{where}.aux has {len(st.aux)} channels: at most 4 (8 in all)")
+    for k, us in enumerate(st.aux):
+        _range(f"{where}.aux[{k}]", us, *US_LIMITS)
+    for name in ("thro", "aile", "elev", "rudd"):
+        ch: ChannelConfig = getattr(st, name)
+        _range(f"{where}.{name}.min_us", ch.min_us, *US_LIMITS)
+        _range(f"{where}.{name}.max_us", ch.max_us, ch.min_us + 1, US_LIMITS[1])
+        _range(f"{where}.{name}.trim_us", ch.trim_us, -250.0, 250.0)
+    a = st.altitude
+    _range(f"{where}.altitude.hover_us", a.hover_us, st.thro.min_us, st.thro.max_us)
+    _range(f"{where}.altitude.z_des", a.z_des, 0.05, 10.0)
+    for name in ("kp", "ki", "kd", "i_limit_us"):
+        _range(f"{where}.altitude.{name}", getattr(a, name), 0.0, 1e4)
+    _range(f"{where}.yaw.kp", st.yaw.kp, 0.0, 1e4)
+    _range(f"{where}.yaw.max_us", st.yaw.max_us, 0.0, 500.0)
+    _range(f"{where}.failsafe.land_offset_us", st.failsafe.land_offset_us, -500.0, 0.0)
+
+
+# ---- generic typed loading --------------------------------------------------------------------
+
+
+def build(cls: type, raw: Any, where: str) -> Any:
+    """A frozen dataclass from a TOML table, every value type-checked."""
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"[{where}] must be a table, got {raw!r}")
+    hints = get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(raw) - names)
+    if unknown:
+        raise ConfigError(f"unknown key(s) {', '.join(f'{where}.{k}' for k in unknown)}: "
+                          f"[{where}] allows {', '.join(sorted(names))}")
+    kwargs = {}
+    for f in fields(cls):
+        if f.name not in raw:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"missing {where}.{f.name}")
+            continue
+        kwargs[f.name] = _coerce(f"{where}.{f.name}", hints[f.name], raw[f.name])
+    return cls(**kwargs)
+
+
+def _coerce(name: str, hint: Any, value: Any) -> Any:
+    origin, args = get_origin(hint), get_args(hint)
+    if args and type(None) in args:
+        inner = [a for a in args if a is not type(None)][0]
+        return None if value is None else _coerce(name, inner, value)
+    if dataclasses.is_dataclass(hint):
+        return build(hint, value, name)
+    if isinstance(hint, type) and issubclass(hint, enum.Enum):
+        try:
+            return hint(value)
+        except ValueError:
+            allowed = ", ".join(repr(m.value) for m in hint)
+            raise ConfigError(f"{name} = {value!r} must be one of {allowed}") from None
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} = {value!r} must be true or false")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name} = {value!r} must be an integer")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value) \
+                or math.isinf(value):
+            raise ConfigError(f"{name} = {value!r} must be a finite number")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name} = {value!r} must be a string")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{name} = {value!r} must be a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(f"{name}[{k}]", args[0], v) for k, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{name} = {value!r} must be a list of {len(args)} values")
+        return tuple(_coerce(f"{name}[{k}]", a, v)
+                     for k, (a, v) in enumerate(zip(args, value, strict=True)))
+    raise ConfigError(f"{name}: unsupported type {hint!r}")  # pragma: no cover
+
+
+def _merge(base: Mapping, over: Any, where: str) -> dict:
+    if not isinstance(over, Mapping):
+        raise ConfigError(f"[{where}] must be a table")
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = _merge(out[key], value, f"{where}.{key}")
+        else:
+            out[key] = value
+    return out
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0:
+        raise ConfigError(f"{name} = {value} must be > 0")
+
+
+def _range(name: str, value: float, lo: float, hi: float) -> None:
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name} = {value} must be in [{lo}, {hi}]")

@@ -1,0 +1,92 @@
+"""The vehicles file: the example loads, and bad files are refused with a clear message."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+
+from agent.errors import ConfigError
+from ground_station.poses import Axis
+from ground_station.sticks import FailsafeMode
+from ground_station.vehicles import (
+    VEHICLES_DIR,
+    MocapTransport,
+    load_vehicles,
+    vehicles_from_dict,
+)
+
+
+def example() -> dict:
+    return tomllib.loads((VEHICLES_DIR / "testbed.toml").read_text())
+
+
+def test_testbed_example():
+    cfg = load_vehicles("testbed")
+    assert [v.id for v in cfg.vehicles] == [0, 1, 2, 3, 4]
+    assert [v.rigid_body for v in cfg.vehicles] == [1, 2, 3, 4, 5]
+    assert cfg.scenario == "testbed"
+    assert cfg.mocap.transport is MocapTransport.MULTICAST and cfg.mocap.axis is Axis.Y_UP
+    assert cfg.mocap.natnet_version == (4, 1)
+    v0, v4 = cfg.vehicles[0], cfg.vehicles[4]
+    assert v0.sticks.aux == (1500, 1500) and v0.sticks.thro.max_us == 1850
+    assert v0.sticks.altitude.hover_us == 1480 and v4.sticks.altitude.hover_us == 1495
+    assert v4.sticks.altitude.kp == 120.0  # the rest of the table still comes from [sticks]
+    assert v0.sticks.failsafe.mode is FailsafeMode.LAND
+    assert cfg.by_rigid_body()[3].id == 2
+
+
+def test_serial_override():
+    cfg = load_vehicles("testbed").with_serial([f"socket://127.0.0.1:{p}" for p in range(5)])
+    assert cfg.vehicles[2].serial == "socket://127.0.0.1:2"
+    with pytest.raises(ConfigError, match="one per"):
+        load_vehicles("testbed").with_serial(["loop://"])
+
+
+def refused(data, match):
+    with pytest.raises(ConfigError, match=match):
+        vehicles_from_dict(data)
+
+
+def test_refusals():
+    d = example()
+    d["vehicle"][1]["rigid_body"] = 1
+    refused(d, r"vehicle\[1\].rigid_body = 1 is already used by vehicle\[0\]")
+    d = example()
+    d["vehicle"][2]["id"] = 0
+    refused(d, r"vehicle\[2\].id = 0 is already used")
+    d = example()
+    d["mocap"]["version"] = "2.9"
+    refused(d, "mocap.version")
+    d = example()
+    d["mocap"]["axis"] = "x_up"
+    refused(d, "mocap.axis = 'x_up' must be one of 'y_up', 'z_up'")
+    d = example()
+    d["mocap"]["multicast_group"] = "10.0.0.1"
+    refused(d, "not a multicast address")
+    d = example()
+    d["vehicle"][0]["sticks"] = {"thro": {"max_us": 2500}}
+    refused(d, r"vehicle\[0\].sticks.thro.max_us = 2500")
+    d = example()
+    d["sticks"]["max_tilt_deg"] = 45.0
+    refused(d, r"max_tilt_deg = 45.0 must be in \[0.0, 30.0\]")
+    d = example()
+    d["vehicle"][0]["colour"] = "red"
+    refused(d, r"unknown key\(s\) vehicle\[0\].colour")
+    d = example()
+    d["vehicle"][0]["rigid_body"] = "one"
+    refused(d, "must be an integer")
+    d = example()
+    d["sticks"]["aux"] = [1500] * 5
+    refused(d, "at most 4")
+    d = example()
+    del d["vehicle"]
+    refused(d, "no \\[\\[vehicle\\]\\]")
+    d = example()
+    d["serial"]["keepalive_hz"] = 5.0
+    refused(d, "100 ms")
+
+
+def test_missing_file():
+    with pytest.raises(ConfigError, match="unknown vehicles file 'nope'"):
+        load_vehicles("nope")
