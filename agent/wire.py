@@ -24,8 +24,10 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 import time
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any, ClassVar
 
@@ -132,6 +134,66 @@ class Keys:
         if topic not in expected or len(args) != expected[topic]:
             raise WireError(f"key {key!r} does not fit the layout of agent/wire.py")
         return topic, args
+
+    def pose_cell(self, key: str) -> Cell | None:
+        """The cell (cx, cy) of a pose key of this swarm, or None if `key` is not one."""
+        head = self.root + "/pose/"
+        if not key.startswith(head):
+            return None
+        parts = key[len(head) :].split("/")
+        if len(parts) != 2:
+            return None
+        try:
+            return (int(parts[0]), int(parts[1]))
+        except ValueError:
+            return None
+
+
+# ---- fetching pose cells (the pose source's queryable) ---------------------------------------
+#
+# Whoever publishes poses (the world, the ground station) also serves them on a queryable
+# declared on `Keys.pose_all()`, for an agent that needs a cell it is not subscribed to (after a
+# jump, and to find itself at start-up). Selector parameters:
+#
+#     tick=K        the tick or mocap frame (default: the newest one the source holds)
+#     cells=1,2|3,-4  the cells wanted; each is answered on its own pose key, an empty cell with
+#                   a PoseCell of no bodies
+#     body=I        instead of cells: the one cell that holds body I
+#
+# An unknown tick, or a body not present, is answered with a reply error.
+
+
+def fetch_parameters(tick: int | None = None, cells: Iterable[Cell] | None = None,
+                     body: int | None = None) -> str:
+    """The selector parameters of a pose fetch (see above)."""
+    parts = []
+    if tick is not None:
+        parts.append(f"tick={int(tick)}")
+    if cells is not None:
+        parts.append("cells=" + "|".join(f"{int(cx)},{int(cy)}" for cx, cy in cells))
+    if body is not None:
+        parts.append(f"body={int(body)}")
+    return ";".join(parts)
+
+
+def parse_fetch_parameters(params: dict[str, list[str]]
+                           ) -> tuple[int | None, list[Cell], int | None]:
+    """(tick, cells, body) from a fetch's parameters (name -> values); raise WireError."""
+    try:
+        tick = int(params["tick"][0]) if params.get("tick") else None
+        body = int(params["body"][0]) if params.get("body") else None
+        cells = []
+        for value in params.get("cells") or []:
+            for text in value.split("|"):
+                if text:
+                    cx, cy = text.split(",")
+                    cells.append((int(cx), int(cy)))
+    except (ValueError, IndexError):
+        raise WireError(
+            f"pose fetch parameters {params!r} are not tick=K;cells=x,y|..;body=I") from None
+    if body is None and not cells:
+        raise WireError("pose fetch names neither cells=... nor body=...")
+    return tick, cells, body
 
 
 # ---- pose cells ------------------------------------------------------------------------------
@@ -261,6 +323,9 @@ class Command:
     h_des: float | None
     """provenance: h_des in force for this tick"""
     stamp: int = field(default_factory=now_ns)
+    gains: dict[str, float] = field(default_factory=dict)
+    """provenance: live gain overrides in force besides h_des (`agent.live`), e.g. {"k_avoid":
+    2.0}; empty: the scenario's gains"""
 
 
 @dataclass(frozen=True)
@@ -325,10 +390,25 @@ MESSAGES: dict[str, type] = {
 }
 
 
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {
+    cls: tuple(f.name for f in fields(cls)) for cls in MESSAGES.values()
+}
+
+
 def encode(msg: Any) -> bytes:
-    """msgpack bytes of a message, with the schema version."""
-    data = {"v": SCHEMA_VERSION}
-    data.update(asdict(msg))
+    """msgpack bytes of a message, with the schema version.
+
+    Equivalent to msgpack of `dataclasses.asdict` (no message nests a dataclass), without its
+    deep copy: this runs for every pose cell and command.
+    """
+    names = _FIELD_NAMES.get(type(msg))
+    if names is None:
+        data = {"v": SCHEMA_VERSION}
+        data.update(asdict(msg))
+    else:
+        data = {"v": SCHEMA_VERSION}
+        for name in names:
+            data[name] = getattr(msg, name)
     return msgpack.packb(data, use_bin_type=True)
 
 
@@ -359,13 +439,20 @@ def decode(topic: str, payload: bytes | bytearray | memoryview) -> Any:
 # ---- validation ------------------------------------------------------------------------------
 
 
+_SCHEMA_FIELDS: dict[type, tuple[frozenset[str], tuple[str, ...]]] = {}
+
+
 def _fields(cls: type, data: dict) -> dict:
-    names = [f.name for f in fields(cls)]
-    required = [
-        f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING
-    ]
-    extra = set(data) - set(names)
-    if extra:
+    known = _SCHEMA_FIELDS.get(cls)
+    if known is None:
+        names = frozenset(f.name for f in fields(cls))
+        required = tuple(
+            f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING
+        )
+        known = _SCHEMA_FIELDS[cls] = (names, required)
+    names, required = known
+    if not data.keys() <= names:
+        extra = set(data) - names
         raise WireError(f"{cls.TOPIC}: unknown field(s) {sorted(map(str, extra))}")
     missing = [n for n in required if n not in data]
     if missing:
@@ -374,6 +461,8 @@ def _fields(cls: type, data: dict) -> dict:
 
 
 def _int(topic: str, name: str, x: Any) -> int:
+    if type(x) is int:  # fast path (a bool is not exactly int)
+        return x
     if isinstance(x, bool) or not isinstance(x, int):
         raise WireError(f"{topic}.{name} must be an integer, got {type(x).__name__}")
     return x
@@ -407,6 +496,8 @@ def _ints(topic: str, name: str, x: Any, length: int | None = None) -> tuple[int
         raise WireError(f"{topic}.{name} must be a list")
     if length is not None and len(x) != length:
         raise WireError(f"{topic}.{name} must have {length} entries, got {len(x)}")
+    if all(type(v) is int for v in x):  # fast path
+        return tuple(x)
     return tuple(_int(topic, name, v) for v in x)
 
 
@@ -421,7 +512,7 @@ def _array(topic: str, name: str, x: Any, n: int) -> bytes:
         raise WireError(f"{topic}.{name} must be float64 bytes")
     if len(x) != 16 * n:
         raise WireError(f"{topic}.{name} has {len(x)} bytes, expected {16 * n} for {n} bodies")
-    if not np.all(np.isfinite(np.frombuffer(x, dtype=_F8))):
+    if not all(map(math.isfinite, struct.unpack(f"<{2 * n}d", x))):
         raise WireError(f"{topic}.{name} has a non-finite value")
     return x
 
@@ -477,7 +568,9 @@ def _v_cmd(cls: type, d: dict) -> Command:
                    known_in=_ints(t, "known_in", d["known_in"]),
                    target_in=_opt_int(t, "target_in", d["target_in"]),
                    param_seq=_int(t, "param_seq", d["param_seq"]),
-                   h_des=_opt_float(t, "h_des", d["h_des"]), stamp=_stamp(cls, d))
+                   h_des=_opt_float(t, "h_des", d["h_des"]), stamp=_stamp(cls, d),
+                   gains={k: _float(t, "gains", v)
+                          for k, v in _map(t, "gains", d.get("gains", {})).items()})
 
 
 def _v_status(cls: type, d: dict) -> Status:
@@ -532,10 +625,19 @@ class DropCounter:
             self.last_error = str(exc)
             return None
 
+    def count(self, reason: str, topic: str, message: str) -> None:
+        """Count a sample that decoded but is unusable (e.g. a pose key and cell that differ)."""
+        self.counts[f"dropped_{reason}"] += 1
+        self.counts[f"dropped_{topic}"] += 1
+        self.last_error = message
+
+    #: reasons a sample is dropped; `total` sums these (the dropped_<topic> keys count the same
+    #: samples again, by topic)
+    REASONS = ("dropped_malformed", "dropped_future_schema", "dropped_wrong_cell")
+
     @property
     def total(self) -> int:
-        return sum(v for k, v in self.counts.items() if k in ("dropped_malformed",
-                                                              "dropped_future_schema"))
+        return sum(v for k, v in self.counts.items() if k in self.REASONS)
 
 
 def describe_schemas() -> dict[str, dict[str, str]]:

@@ -1,0 +1,42 @@
+"""`python -m agent --id I --swarm NAME --config SCENARIO [--seed K]`: one guardian process.
+
+The same `main` backs `mosquito agent`. Transport flags: `--connect` (the router), `--listen`,
+`--zenoh-config` (see agent/transport.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from agent.errors import MosquitoError
+
+
+def add_agent_args(parser: argparse.ArgumentParser) -> None:
+    from agent.transport import add_transport_args
+
+    parser.add_argument("--id", type=int, required=True, help="guardian id, 0..N-1")
+    parser.add_argument("--swarm", required=True, help="swarm name (isolates runs on a network)")
+    parser.add_argument("--config", required=True, metavar="SCENARIO",
+                        help="scenario TOML file or preset name (fig5, static, testbed)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="accepted for symmetry with the world; an agent draws no numbers")
+    add_transport_args(parser)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m agent", description=__doc__.split("\n")[0])
+    add_agent_args(parser)
+    args = parser.parse_args(argv)
+    from agent.node import main as node_main
+
+    try:
+        return node_main(args)
+    except MosquitoError as exc:
+        print(f"agent {args.id}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

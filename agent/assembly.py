@@ -1,0 +1,67 @@
+"""Assembling one tick's inputs from pose cells and clocks that arrive in any order. Pure.
+
+Zenoh keeps order per key, and across keys only within one subscriber, so a cell of tick k may
+arrive after tick k's clock. The clock lists the occupied cells; the tick is complete for an
+agent once every occupied cell it is subscribed to has arrived. If several ticks are complete
+(real time, or after a stall), the agent acts on the newest and skips the older ones; in
+lockstep there is never more than one pending tick. The same rule serves both modes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from agent.wire import Cell, Clock, PoseCell
+
+
+@dataclass
+class TickAssembler:
+    """Pending cells and clocks of ticks not acted on yet."""
+
+    last: int = -1
+    """the last tick acted on (or skipped); older samples are stale"""
+    frames: dict[int, dict[Cell, PoseCell]] = field(default_factory=dict)
+    clocks: dict[int, tuple[Clock, float]] = field(default_factory=dict)
+    """tick -> (clock, monotonic time it arrived)"""
+    skipped: int = 0
+
+    def add_cell(self, cell: PoseCell) -> bool:
+        """Keep a cell sample; False if its tick is stale (already acted on)."""
+        if cell.tick <= self.last:
+            return False
+        self.frames.setdefault(cell.tick, {})[cell.cell] = cell
+        return True
+
+    def add_clock(self, clock: Clock, now: float) -> bool:
+        if clock.tick <= self.last:
+            return False
+        self.clocks[clock.tick] = (clock, now)
+        return True
+
+    def missing(self, tick: int, subscribed: frozenset[Cell]) -> set[Cell]:
+        """Occupied cells of `tick` within `subscribed` that have not arrived."""
+        clock = self.clocks[tick][0]
+        have = self.frames.get(tick, {})
+        return {c for c in clock.cells if c in subscribed and c not in have}
+
+    def ready(self, subscribed: frozenset[Cell]) -> Clock | None:
+        """The newest complete tick, if any (older pending ticks are then skipped)."""
+        for tick in sorted(self.clocks, reverse=True):
+            if not self.missing(tick, subscribed):
+                return self.clocks[tick][0]
+        return None
+
+    def oldest_waiting(self) -> tuple[Clock, float] | None:
+        """The oldest pending clock and when it arrived (for the late-cell fallback)."""
+        if not self.clocks:
+            return None
+        return self.clocks[min(self.clocks)]
+
+    def take(self, tick: int) -> dict[Cell, PoseCell]:
+        """The cells of `tick`; forget it and every older tick (counting skipped clocks)."""
+        cells = self.frames.get(tick, {})
+        self.skipped += sum(1 for k in self.clocks if k < tick)
+        self.last = max(self.last, tick)
+        self.frames = {k: v for k, v in self.frames.items() if k > tick}
+        self.clocks = {k: v for k, v in self.clocks.items() if k > tick}
+        return cells

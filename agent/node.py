@@ -1,0 +1,377 @@
+"""The guardian agent process: range-limited subscriptions -> perception -> eq. (13) -> command.
+
+One process per guardian; it shares state with nobody except through Zenoh, and imports only
+`agent.*`, so it runs unchanged on a vehicle's onboard computer. Per tick k (a world tick in
+simulation, a mocap frame on hardware; the same code path):
+
+1. Pose cells arrive only from the 3 x 3 block of cells around the cell the guardian occupied
+   at its last tick (`wire.neighbourhood`): the transport never delivers a body it could not
+   perceive. A sample from any other cell is counted (`out_of_range_samples`, must stay 0).
+2. The clock message of tick k lists the occupied cells. The tick is complete once every
+   occupied subscribed cell has arrived (cells may arrive after the clock).
+3. If the sense disk around its own position needs a cell it is not subscribed to (a jump of
+   more than (cell_margin - 1) * sense_range in one tick), or its own cell is not among them, it
+   fetches those cells of tick k from the pose source's queryable and counts them
+   (`cells_fetched`); it never proceeds silently without them.
+4. `agent.controller.decide` applies (A1), (A2) and eq. (13); the command goes out with its
+   provenance: the (cx, cy, tick) of every cell used, the (A2) memory before the tick, the live
+   parameters in force.
+5. It re-declares its subscriptions around its new cell (`resubscribes`).
+
+Threads: Zenoh callbacks (indirect=False) only put raw payloads on one queue; a single processing
+thread (the main thread) decodes, assembles and decides. A readiness liveliness token
+`alive/agent/<id>` is declared after the subscribers. Status goes out every
+`timing.status_every` ticks, on every phase change and at exit (SIGINT, SIGTERM, the world's
+`run_end` event).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from typing import TextIO
+
+import zenoh
+
+from agent import wire
+from agent.assembly import TickAssembler
+from agent.config import Scenario
+from agent.controller import Bodies, MemoryState, decide
+from agent.errors import ConfigError
+from agent.live import LiveParams
+from agent.perception import Phase
+
+READY, PARAM, END, STOP = range(4)
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
+class AgentNode:
+    """One guardian on one Zenoh session."""
+
+    def __init__(self, session: zenoh.Session, keys: wire.Keys, gid: int, scenario: Scenario,
+                 *, fetch_timeout_s: float = 2.0, late_after_s: float = 0.3,
+                 log: TextIO = sys.stderr):
+        self.session, self.keys, self.gid, self.scenario = session, keys, int(gid), scenario
+        self.fetch_timeout_s = fetch_timeout_s
+        self.late_after_s = late_after_s
+        self.log = log
+        self.cell_size = scenario.cell_size
+        self.sense_range = scenario.sense_range
+        self.q: queue.SimpleQueue = queue.SimpleQueue()
+        self.lock = threading.Lock()
+        """guards what the Zenoh callbacks touch: asm, drops, rx, subscribed, _accepting"""
+        self.drops = wire.DropCounter()
+        self.rx: Counter[str] = Counter()
+        """counters kept by the Zenoh callbacks (under the lock)"""
+        self.c: Counter[str] = Counter()
+        """counters kept by the processing thread"""
+        self._woken = False
+        self.asm = TickAssembler()
+        self.memory = MemoryState()
+        self.live = LiveParams.of(scenario)
+        self.law = self.live.law(scenario)
+        self.phase = Phase.SWARMING
+        self.tick = -1
+        self.subscribed: frozenset[wire.Cell] = frozenset()
+        self._accepting: frozenset[wire.Cell] = frozenset()
+        self._subs: dict[wire.Cell, zenoh.Subscriber] = {}
+        self._fixed: list = []
+        self.end_reason = ""
+
+    # ---- Zenoh thread: decode and assemble under the lock, wake the main thread once a tick --
+    def _on_pose(self, sample: zenoh.Sample) -> None:
+        cell = self.keys.pose_cell(str(sample.key_expr))
+        payload = sample.payload.to_bytes()
+        with self.lock:
+            self.rx["received"] += 1
+            if cell not in self._accepting:
+                self.rx["out_of_range_samples"] += 1
+                return
+            pc = self.drops.decode_or_count("pose", payload)
+            if pc is None:
+                return
+            if pc.cell != cell:
+                self.drops.count("wrong_cell", "pose",
+                                 f"pose key cell {cell} carries cell {pc.cell}")
+            elif not self.asm.add_cell(pc):
+                self.rx["stale_samples"] += 1
+            else:
+                self._signal_if_ready()
+
+    def _on_clock(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        with self.lock:
+            clock = self.drops.decode_or_count("clock", payload)
+            if clock is None:
+                return
+            self.rx["clocks"] += 1
+            if not self.asm.add_clock(clock, time.monotonic()):
+                self.rx["stale_clocks"] += 1
+            else:
+                self._signal_if_ready()
+
+    def _signal_if_ready(self) -> None:
+        """(lock held) Wake the processing thread if a tick is complete and it is not woken."""
+        if self.subscribed and not self._woken and self.asm.ready(self.subscribed) is not None:
+            self._woken = True
+            self.q.put((READY, b""))
+
+    def _on(self, kind: int):
+        def cb(sample: zenoh.Sample) -> None:
+            self.q.put((kind, sample.payload.to_bytes()))
+        return zenoh.handlers.Callback(cb, indirect=False)
+
+    def stop(self, *_args) -> None:
+        """Signal-safe: ask the processing loop to finish (final status, clean exit)."""
+        self.q.put((STOP, b""))
+
+    # ---- set-up -------------------------------------------------------------------------------
+    def _declare_fixed(self) -> None:
+        s, k = self.session, self.keys
+        self._cmd_pub = s.declare_publisher(k.cmd(self.gid), congestion_control=BLOCK)
+        self._status_pub = s.declare_publisher(k.status(self.gid), congestion_control=BLOCK)
+        self._fixed = [
+            s.declare_subscriber(k.clock(),
+                                 zenoh.handlers.Callback(self._on_clock, indirect=False)),
+            s.declare_subscriber(k.param_all(), self._on(PARAM)),
+            s.declare_subscriber(k.event("run_end"), self._on(END)),
+        ]
+
+    def locate(self) -> wire.Cell | None:
+        """Find the own cell by a fetch (the pose source may not be up yet: retry)."""
+        said = False
+        while True:
+            cells = self.fetch(None, body=self.gid, count=False)
+            for pc in cells:
+                if self.gid in pc.ids:
+                    return pc.cell
+            if not said:
+                print(f"agent {self.gid}: waiting for a pose source on {self.keys.pose_all()}",
+                      file=self.log)
+                said = True
+            try:
+                item = self.q.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if not self._handle(item):
+                return None
+
+    def resubscribe(self, cell: wire.Cell) -> None:
+        """Subscribe to the 3 x 3 cells around `cell` (declare new ones, then drop old ones)."""
+        new = wire.neighbourhood(cell)
+        if new == self.subscribed:
+            return
+        old = self.subscribed
+        with self.lock:
+            self._accepting = old | new
+        for c in sorted(new - old):  # never call Zenoh with the lock held
+            self._subs[c] = self.session.declare_subscriber(
+                self.keys.pose(*c), zenoh.handlers.Callback(self._on_pose, indirect=False))
+        for c in sorted(old - new):
+            self._subs.pop(c).undeclare()
+        with self.lock:
+            self._accepting = new
+            self.subscribed = new
+        if old:
+            self.c["resubscribes"] += 1
+
+    # ---- processing thread --------------------------------------------------------------------
+    def _handle(self, item: tuple) -> bool:
+        """One queued item; False when the loop must end."""
+        kind, payload = item
+        if kind == READY:
+            with self.lock:
+                self._woken = False
+                clock = self.asm.ready(self.subscribed)
+                if clock is None:
+                    return True
+                skipped = self.asm.skipped
+                cells = self.asm.take(clock.tick)
+                self.c["ticks_skipped"] += self.asm.skipped - skipped
+            self.act(clock, dict(cells))
+            with self.lock:
+                self._signal_if_ready()
+        elif kind == PARAM:
+            self._apply_param(payload)
+        elif kind == END:
+            with self.lock:
+                ev = self.drops.decode_or_count("event", payload)
+            if ev is not None:
+                self.end_reason = "run_end"
+                return False
+        elif kind == STOP:
+            self.end_reason = self.end_reason or "signal"
+            return False
+        return True
+
+    def _apply_param(self, payload: bytes) -> None:
+        with self.lock:
+            p = self.drops.decode_or_count("param", payload)
+        if p is None:
+            return
+        try:
+            self.live = self.live.applied(self.scenario, p.name, p.value, p.seq)
+        except ConfigError as exc:
+            self.c["params_rejected"] += 1
+            print(f"agent {self.gid}: live parameter refused: {exc}", file=self.log)
+            return
+        self.law = self.live.law(self.scenario)
+        self.c["params_applied"] += 1
+        self.publish_status()  # tells `mosquito param` it arrived
+
+    def fetch(self, tick: int | None, cells=None, body: int | None = None,
+              count: bool = True) -> list[wire.PoseCell]:
+        """Cells of `tick` from the pose source's queryable (blocking this thread only)."""
+        params = wire.fetch_parameters(tick, cells, body)
+        out = []
+        try:
+            replies = self.session.get(f"{self.keys.pose_all()}?{params}",
+                                       timeout=self.fetch_timeout_s)
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                key_cell = self.keys.pose_cell(str(reply.ok.key_expr))
+                payload = reply.ok.payload.to_bytes()
+                with self.lock:
+                    pc = self.drops.decode_or_count("pose", payload)
+                if pc is not None and pc.cell == key_cell and (tick is None or pc.tick == tick):
+                    out.append(pc)
+        except zenoh.ZError as exc:
+            print(f"agent {self.gid}: fetch {params} failed: {exc}", file=self.log)
+        if count:
+            self.c["cells_fetched"] += len(out)
+        return out
+
+    def act(self, clock: wire.Clock, cells: dict[wire.Cell, wire.PoseCell]) -> None:
+        """Decide and publish tick `clock.tick` from its assembled (and fetched) cells."""
+        occupied = set(clock.cells)
+        own = next((pc for pc in cells.values() if self.gid in pc.ids), None)
+        if own is None:  # jumped beyond the subscribed block: find itself
+            for pc in self.fetch(clock.tick, body=self.gid):
+                cells[pc.cell] = pc
+                own = pc
+        if own is None:
+            self.c["own_pose_missing"] += 1
+            needed: set[wire.Cell] = set()
+            pos = None
+        else:
+            pos = own.positions[own.ids.index(self.gid)]
+            needed = set(wire.cells_for_disk(pos, self.sense_range, self.cell_size))
+            needed = (needed & occupied) | {own.cell}
+            missing = needed - set(cells)
+            if missing:
+                for pc in self.fetch(clock.tick, sorted(missing)):
+                    cells[pc.cell] = pc
+                if needed - set(cells):
+                    self.c["fetch_failed"] += 1
+        used = [cells[c] for c in sorted(needed) if c in cells]
+        before = self.memory
+        d = decide(self.gid, Bodies.merge(used), before, self.scenario, self.law)
+        cmd = wire.Command(
+            id=self.gid, tick=clock.tick, t=clock.t, acc=(float(d.acc[0]), float(d.acc[1])),
+            phase=int(d.phase), target=d.state.target,
+            inputs=tuple((pc.cell[0], pc.cell[1], pc.tick) for pc in used),
+            known_in=tuple(sorted(before.known)), target_in=before.target,
+            param_seq=self.live.seq, h_des=self.live.h_des, gains=dict(self.live.gains))
+        self._cmd_pub.put(wire.encode(cmd))
+        self.c["published"] += 1
+        self.c["ticks"] += 1
+        self.c["hidden_identities"] += d.hidden
+        self.memory, self.tick = d.state, clock.tick
+        changed = d.phase != self.phase
+        self.phase = d.phase
+        if pos is not None:
+            self.resubscribe(wire.cell_of(pos, self.cell_size))
+        if changed or clock.tick % self.scenario.timing.status_every == 0:
+            self.publish_status()
+
+    def counters(self) -> dict[str, int]:
+        out = {k: 0 for k in ("received", "out_of_range_samples", "hidden_identities",
+                              "resubscribes", "cells_fetched", "published")}
+        with self.lock:
+            out.update(self.rx)
+            out.update(self.drops.counts)
+            out["dropped"] = self.drops.total
+        out.update(self.c)
+        out["param_seq"] = self.live.seq
+        return {k: int(v) for k, v in out.items()}
+
+    def publish_status(self) -> wire.Status:
+        counters = self.counters()
+        st = wire.Status(id=self.gid, tick=self.tick, phase=int(self.phase),
+                         target=self.memory.target, cells=tuple(sorted(self.subscribed)),
+                         counters=counters)
+        self._status_pub.put(wire.encode(st))
+        return st
+
+    def _late_cells(self) -> float | None:
+        """Fetch cells of a tick that waited too long; return seconds until the next check."""
+        with self.lock:
+            waiting = self.asm.oldest_waiting()
+            if waiting is None:
+                return None
+            clock, since = waiting
+            left = since + self.late_after_s - time.monotonic()
+            if left > 0:
+                return left
+            missing = self.asm.missing(clock.tick, self.subscribed)
+        fetched = self.fetch(clock.tick, sorted(missing), count=False)
+        with self.lock:
+            for pc in fetched:
+                self.asm.add_cell(pc)
+            self.c["cells_late"] += len(fetched)
+            if self.asm.missing(clock.tick, self.subscribed):  # the source lost it: give up
+                self.asm.take(clock.tick)
+                self.c["ticks_dropped"] += 1
+            self._signal_if_ready()
+        return None
+
+    def run(self) -> dict[str, int]:
+        """Locate, subscribe, announce readiness, then act on every tick until stopped."""
+        self._declare_fixed()
+        cell = self.locate()
+        if cell is None:
+            return self.counters()
+        self.resubscribe(cell)
+        token = self.session.liveliness().declare_token(self.keys.alive("agent", self.gid))
+        print(f"agent {self.gid}: ready in cell {cell}, subscribed to "
+              f"{len(self.subscribed)} cells", file=self.log)
+        try:
+            running = True
+            while running:
+                try:
+                    item = self.q.get(timeout=self._late_cells() or 1.0)
+                except queue.Empty:
+                    continue
+                running = self._handle(item)
+        finally:
+            self.publish_status()
+            token.undeclare()
+        return self.counters()
+
+
+def main(args) -> int:
+    """`python -m agent` / `mosquito agent` with parsed arguments (see agent/__main__.py)."""
+    from agent.config import load_scenario
+    from agent.transport import session_from_args
+
+    overrides = {"seed": args.seed} if args.seed is not None else {}
+    scenario = load_scenario(args.config, overrides)
+    keys = wire.Keys(args.swarm)
+    session = session_from_args(args)
+    try:
+        node = AgentNode(session, keys, args.id, scenario)
+        signal.signal(signal.SIGINT, node.stop)
+        signal.signal(signal.SIGTERM, node.stop)
+        counters = node.run()
+        print(json.dumps({"agent": args.id, "end": node.end_reason or "no pose source",
+                          "tick": node.tick, "counters": counters}), flush=True)
+    finally:
+        session.close()
+    return 0
+

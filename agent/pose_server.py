@@ -1,0 +1,119 @@
+"""The pose source's side of the wire: publish a frame's cells, then its clock; serve fetches.
+
+Whoever owns the poses (the world in simulation, the ground station with motion capture) uses
+one `PoseServer` per session. For every tick or mocap frame k:
+
+1. `publish(k, t, cells, live)` stores the frame, puts one `PoseCell` per occupied cell on
+   `Keys.pose(cx, cy)` (publishers declared once per cell and kept), then one `Clock` listing the
+   occupied cells (and, in lockstep, the guardians the world waits for);
+2. a queryable on `Keys.pose_all()` answers fetches for the last `history` frames (see
+   `agent.wire.fetch_parameters`): an agent that jumped beyond its subscribed cells, or that
+   looks for itself at start-up, gets exactly the cells it needs, and counts them.
+
+`serve(k, t, cells)` stores a frame without publishing it (the world's tick 0, so agents can
+find themselves before the run starts). Transport module: imports zenoh.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter, OrderedDict
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+import zenoh
+
+from agent import wire
+
+
+class PoseServer:
+    """Publishes pose frames cell by cell and serves recent frames to fetches."""
+
+    def __init__(self, session: zenoh.Session, keys: wire.Keys, src: str, history: int = 64):
+        self.session = session
+        self.keys = keys
+        self.src = src
+        self.history = history
+        self.published: Counter[str] = Counter()
+        """samples put, by key class ("pose", "clock")"""
+        self.fetches: Counter[str] = Counter()
+        """fetches answered: "cells" (cells sent), "body", "unknown_tick", "bad" """
+        self._pubs: dict[wire.Cell, zenoh.Publisher] = {}
+        self._frames: OrderedDict[int, tuple[float, dict[wire.Cell, bytes], dict[int, wire.Cell]]]
+        self._frames = OrderedDict()
+        self._lock = threading.Lock()
+        self._clock_pub = session.declare_publisher(
+            keys.clock(), congestion_control=zenoh.CongestionControl.BLOCK)
+        self._queryable = session.declare_queryable(
+            keys.pose_all(), zenoh.handlers.Callback(self._on_query, indirect=False))
+
+    def _publisher(self, cell: wire.Cell) -> zenoh.Publisher:
+        pub = self._pubs.get(cell)
+        if pub is None:
+            pub = self.session.declare_publisher(
+                self.keys.pose(*cell), congestion_control=zenoh.CongestionControl.BLOCK)
+            self._pubs[cell] = pub
+        return pub
+
+    def serve(self, tick: int, t: float, cells: Iterable[wire.PoseCell]) -> dict[wire.Cell, bytes]:
+        """Store a frame for fetches (without publishing it); return its cell payloads."""
+        payloads = {c.cell: wire.encode(c) for c in cells}
+        where = {i: c.cell for c in cells for i in c.ids}
+        with self._lock:
+            self._frames[int(tick)] = (float(t), payloads, where)
+            while len(self._frames) > self.history:
+                self._frames.popitem(last=False)
+        return payloads
+
+    def publish(self, tick: int, t: float, cells: Sequence[wire.PoseCell],
+                live: Iterable[int] = ()) -> wire.Clock:
+        """Store, publish every cell of the frame, then its clock; return the clock sent."""
+        payloads = self.serve(tick, t, cells)
+        for cell, payload in payloads.items():
+            self._publisher(cell).put(payload)
+        self.published["pose"] += len(payloads)
+        clock = wire.Clock(src=self.src, tick=int(tick), t=float(t),
+                           cells=tuple(sorted(payloads)), live=tuple(int(i) for i in live))
+        self._clock_pub.put(wire.encode(clock))
+        self.published["clock"] += 1
+        return clock
+
+    def _empty(self, tick: int, t: float, cell: wire.Cell) -> bytes:
+        none = np.zeros((0, 2))
+        return wire.encode(wire.PoseCell.build(self.src, tick, t, cell, (), (), none, none))
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        """Zenoh thread: answer from memory only, never block."""
+        p = query.parameters
+        try:
+            tick, cells, body = wire.parse_fetch_parameters(
+                {name: p.values(name) for name in ("tick", "cells", "body")})
+        except wire.WireError as exc:
+            self.fetches["bad"] += 1
+            query.reply_err(str(exc).encode())
+            return
+        with self._lock:
+            if tick is None and self._frames:
+                tick = next(reversed(self._frames))
+            frame = self._frames.get(tick) if tick is not None else None
+        if frame is None:
+            self.fetches["unknown_tick"] += 1
+            query.reply_err(f"{self.src} does not hold tick {tick}".encode())
+            return
+        t, payloads, where = frame
+        if body is not None:
+            cell = where.get(body)
+            if cell is None:
+                self.fetches["unknown_body"] += 1
+                query.reply_err(f"body {body} is not in tick {tick}".encode())
+                return
+            cells = [cell]
+            self.fetches["body"] += 1
+        for cell in cells:
+            payload = payloads.get(cell)
+            query.reply(self.keys.pose(*cell),
+                        payload if payload is not None else self._empty(tick, t, cell))
+            self.fetches["cells"] += 1
+
+    def close(self) -> None:
+        self._queryable.undeclare()
