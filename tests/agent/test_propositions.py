@@ -1,0 +1,225 @@
+"""Prop. 1, Prop. 2 and Cor. 1 by simulation with the project's own law and vehicle model.
+
+A pursuit phase starts at t0 with the target at distance rho_p (the moment (A2) reveals it) and
+lasts while it stays within rho_a. The pursuer runs eq. (5) through `agent.control.pursuit_force`
+and moves by `simulator.dynamics.step` (A3, exact zero-order hold); the target flies straight at
+constant speed. Units are nondimensional: u_max = 1, rho_a = 1, rho_p = alpha.
+
+What these tests establish (numbers in docs/theory.md):
+
+- Prop. 1 holds: for Gamma < 1 a guardian at rest never keeps a target whose line passes through
+  it, whatever the gains; with c -> u_max / rho_a and large b the empirical threshold is 1.
+- Prop. 2 as stated (capture for ||v_T/P(t0)|| <= v0, whatever c and b under eq. 3) is false for
+  smaller c and weak damping. Its proof gives, and the simulations confirm, the bound
+  sqrt(c (rho_a^2 - rho_p^2)) = v0 sqrt(c rho_a / u_max) for every b > 0, tight as b -> 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agent import theory
+from agent.config import VehicleConfig
+from agent.control import pursuit_force
+from simulator.dynamics import initial_state, step
+
+U, RHO_A = 1.0, 1.0
+
+
+def pursue(r_tp0, v_tp0, c, b, *, dt, t_max, v_p0=None, settle=False):
+    """Run pursuit phases from t0 for a batch; per-element gains c, b broadcast to the batch.
+
+    Returns (sup_dist, escaped, captured): the largest ||r_T/P|| sampled over the horizon,
+    whether it exceeded rho_a, and (with `settle`) whether the proof's energy
+    V = |r|^2 / 2 + |v|^2 / (2c) is below rho_a^2 / 2 at the end (inside rho_a V never grows,
+    so that is capture for all later t); with `settle` the run stops once every element is
+    escaped or captured. Eq. (5) depends on c and b only through p = c r and q = b v, so
+    per-element gains are passed as pursuit_force(c r, b v, 1, 1, u_max), the same arithmetic.
+    """
+    r_tp0 = np.asarray(r_tp0, float)
+    shape = r_tp0.shape[:-1]
+    c = np.broadcast_to(np.asarray(c, float), shape)[..., None]
+    b = np.broadcast_to(np.asarray(b, float), shape)[..., None]
+    v_p0 = np.zeros(r_tp0.shape) if v_p0 is None else np.asarray(v_p0, float)
+    veh = VehicleConfig(u_max=U)
+    guard = initial_state(np.zeros(r_tp0.shape), v_p0, veh, dt)
+    r_t, v_t = r_tp0.copy(), np.asarray(v_tp0, float) + v_p0
+    sup = np.linalg.norm(r_tp0, axis=-1)
+    captured = np.zeros(shape, bool)
+    n = int(round(t_max / dt))
+    for k in range(1, n + 1):
+        f = pursuit_force(c * (r_t - guard.pos), b * (v_t - guard.vel), 1.0, 1.0, U)  # eq. (5)
+        guard = step(guard, f, veh, dt)
+        r_t = r_t + v_t * dt
+        r = r_t - guard.pos
+        sup = np.maximum(sup, np.linalg.norm(r, axis=-1))
+        if settle and k % 50 == 0:
+            v = v_t - guard.vel
+            energy = 0.5 * np.sum(r * r, -1) + np.sum(v * v, -1) / (2 * c[..., 0])
+            captured = (sup <= RHO_A) & (energy <= 0.5 * RHO_A**2)
+            if np.all(captured | (sup > RHO_A)):
+                break
+    return sup, sup > RHO_A, captured
+
+
+def through_the_guardian(alpha, gamma, rng):
+    """Prop. 1's easiest case: a target at distance rho_p flying straight at a guardian at rest."""
+    alpha, gamma = np.broadcast_arrays(np.asarray(alpha, float), np.asarray(gamma, float))
+    v_t = theory.v_t_of(gamma, U, RHO_A, alpha * RHO_A)
+    th = 2 * np.pi * rng.random(gamma.shape)
+    e = np.stack([np.cos(th), np.sin(th)], -1)
+    return alpha[..., None] * RHO_A * e, -np.asarray(v_t)[..., None] * e
+
+
+def random_encounters(n, speed, rng):
+    """Targets entering the rho_p circle: r_T/P(t0) on it, v_T/P(t0) pointing inward.
+
+    Every 8th encounter is radial (through the pursuer, the worst case for weak damping).
+    """
+    th = 2 * np.pi * rng.random(n)
+    rhat = np.stack([np.cos(th), np.sin(th)], -1)
+    phi = np.pi * (rng.random(n) - 0.5)  # angle from -rhat, so that r . v <= 0
+    phi[::8] = 0.0
+    c, s = np.cos(phi), np.sin(phi)
+    vdir = -np.stack([c * rhat[:, 0] - s * rhat[:, 1], s * rhat[:, 0] + c * rhat[:, 1]], -1)
+    return rhat, np.asarray(speed)[..., None] * vdir
+
+
+# ---- Prop. 1 -----------------------------------------------------------------------------------
+
+
+def test_prop1_a_guardian_at_rest_never_captures_below_gamma_one():
+    rng = np.random.default_rng(101)
+    alpha = np.array([0.3, 0.5, 0.67])[:, None, None, None]
+    cf = np.array([0.1, 0.5, 0.99])[None, :, None, None]
+    b = np.array([0.3, 3.0, 30.0, 100.0])[None, None, :, None]
+    gamma = np.array([0.25, 0.5, 0.8, 0.95, 0.999])[None, None, None, :]
+    alpha, cf, b, gamma = np.broadcast_arrays(alpha, cf, b, gamma)
+    r0, v0 = through_the_guardian(alpha, gamma, rng)
+    sup, escaped, _ = pursue(r0, v0, cf * U / RHO_A, b, dt=1e-3, t_max=8.0, settle=True)
+    assert escaped.all(), f"captured at Gamma < 1: {np.argwhere(~escaped)}"
+
+
+def _threshold(alpha, cf, b, lo=0.9, hi=3.0, rounds=3, dt=1e-3):
+    """Empirical capture threshold in Gamma: (largest Gamma that escaped, smallest captured)."""
+    rng = np.random.default_rng(102)
+    for _ in range(rounds):
+        gamma = np.linspace(lo, hi, 41)
+        r0, v0 = through_the_guardian(alpha, gamma, rng)
+        _, escaped, captured = pursue(r0, v0, cf * U / RHO_A, b, dt=dt, t_max=30.0, settle=True)
+        assert np.all(escaped | captured), "undecided encounters: lengthen the horizon"
+        assert np.all(np.diff(captured.astype(int)) >= 0), "capture is monotone in Gamma"
+        i = int(np.argmax(captured))
+        assert captured[i], f"no capture up to Gamma = {hi}"
+        lo, hi = gamma[max(i - 1, 0)], gamma[i]
+    return lo, hi
+
+
+@pytest.mark.parametrize("b", [3.0, 30.0])
+def test_prop1_threshold_approaches_one_with_strong_gains(b):
+    lo, hi = _threshold(0.5, 0.99, b)
+    assert lo >= 0.999  # nothing captured below Gamma = 1 (to the sampling of the trajectory)
+    assert hi <= 1.005  # measured: captured from Gamma = 1.00001 on
+
+
+def test_prop1_threshold_is_higher_with_weak_damping():
+    lo, hi = _threshold(0.5, 0.99, 0.3)
+    assert 1.7 <= lo <= hi <= 1.9  # measured 1.819
+
+
+# ---- Prop. 2 -----------------------------------------------------------------------------------
+
+ALPHA = 0.5
+GAIN_FRACS = np.array([0.1, 0.3, 0.7, 0.99])  # c / (u_max / rho_a), eq. (3)
+DAMPINGS = np.array([0.05, 0.5, 5.0, 30.0])
+
+
+@pytest.mark.parametrize("alpha", [0.3, 0.5, 0.8])
+def test_prop2_the_bound_of_its_proof_holds_for_every_gain(alpha):
+    rng = np.random.default_rng(201)
+    cf, b = (x.ravel() for x in np.meshgrid(GAIN_FRACS, DAMPINGS, indexing="ij"))
+    m = 32
+    cf, b = np.repeat(cf, m), np.repeat(b, m)
+    c = cf * U / RHO_A
+    bound = theory.capture_speed_bound(c, RHO_A, alpha * RHO_A)
+    s = np.sqrt(rng.random(c.shape))
+    s[::8] = 1.0  # the radial encounters exactly at the bound
+    rhat, v = random_encounters(c.size, s * bound, rng)
+    v_p0 = rng.normal(size=v.shape)  # the pursuer's own velocity does not matter
+    sup, escaped, _ = pursue(alpha * RHO_A * rhat, v, c, b, dt=5e-3, t_max=2 * np.pi / 0.1**0.5,
+                             v_p0=v_p0)
+    assert not escaped.any(), (
+        f"escapes within sqrt(c (rho_a^2 - rho_p^2)): c/c_max={cf[escaped]}, b={b[escaped]}")
+    assert sup.max() > 0.9  # the weakly damped radial encounters come close to rho_a
+
+
+def test_prop2_as_stated_fails_for_a_smaller_gain():
+    rng = np.random.default_rng(202)
+    v0 = theory.v0_physical(U, RHO_A, ALPHA * RHO_A)
+    c, b = 0.1 * U / RHO_A, 0.05  # eq. (3) holds: 0 < c < u_max / rho_a
+    # a radial encounter at 0.9 v0: inside Prop. 2's circle, yet the target escapes
+    sup, escaped, _ = pursue([[ALPHA, 0.0]], [[-0.9 * v0, 0.0]], c, b, dt=5e-3, t_max=10.0)
+    assert escaped[0] and sup[0] > 1.3
+    # and so do most random encounters within v0
+    rhat, v = random_encounters(64, v0 * np.sqrt(rng.random(64)), rng)
+    sup, escaped, _ = pursue(ALPHA * RHO_A * rhat, v, c, b, dt=5e-3, t_max=20.0)
+    assert escaped.mean() > 0.5
+
+
+@pytest.mark.parametrize("cf", [0.3, 0.7, 0.99])
+def test_prop2_bound_is_tight_when_damping_is_weak(cf):
+    c, b = cf * U / RHO_A, 0.005
+    bound = theory.capture_speed_bound(c, RHO_A, ALPHA * RHO_A)
+    speeds = np.array([1.0, 1.05]) * bound
+    r0 = np.tile([ALPHA * RHO_A, 0.0], (2, 1))
+    v = np.stack([-speeds, 0 * speeds], -1)  # radial, through the pursuer
+    sup, escaped, _ = pursue(r0, v, c, b, dt=2e-3, t_max=np.pi / c**0.5 + 1.0)
+    assert escaped.tolist() == [False, True]
+    assert sup[0] > 0.98  # the excursion at the bound nearly reaches rho_a
+
+
+def test_prop2_v0_is_tight_in_the_limit_of_eq3():
+    # c -> u_max / rho_a: the bound tends to v0; slightly above v0 a radial encounter escapes
+    v0 = theory.v0_physical(U, RHO_A, ALPHA * RHO_A)
+    speeds = np.array([0.99, 1.03]) * v0
+    r0 = np.tile([ALPHA * RHO_A, 0.0], (2, 1))
+    sup, escaped, _ = pursue(r0, np.stack([-speeds, 0 * speeds], -1), 0.99, 0.005, dt=2e-3,
+                             t_max=4.5)
+    assert escaped.tolist() == [False, True]
+
+
+def test_strong_damping_captures_well_beyond_v0():
+    # with c near u_max / rho_a and b large, eq. (5) brakes at u_max: the target is kept up to
+    # |v_T/P(t0)| = sqrt(2 u_max sqrt(rho_a^2 - rho_p^2)) in the worst (tangential) direction
+    rng = np.random.default_rng(203)
+    v0 = theory.v0_physical(U, RHO_A, ALPHA * RHO_A)
+    v_worst = np.sqrt(2 * U * np.sqrt(RHO_A**2 - (ALPHA * RHO_A) ** 2))
+    assert v_worst / v0 == pytest.approx(1.5197, abs=1e-4)
+    rhat, v = random_encounters(48, np.full(48, 0.97 * v_worst), rng)
+    sup, escaped, _ = pursue(ALPHA * rhat, v, 0.99, 30.0, dt=2e-3, t_max=5.0)
+    assert not escaped.any()
+    tangential = np.array([[0.0, -1.04 * v_worst]])
+    assert pursue([[ALPHA, 0.0]], tangential, 0.99, 30.0, dt=2e-3, t_max=5.0)[1][0]
+
+
+# ---- Cor. 1 ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("alpha", [0.3, 0.67])
+def test_cor1_holds_for_the_gain_adjusted_boundary(alpha):
+    rng = np.random.default_rng(301)
+    k = np.array([0.5, 0.99])[:, None, None]
+    b = np.array([0.05, 5.0])[None, :, None]
+    k, b = (x * np.ones((2, 2, 16)) for x in (k, b))
+    gamma = 1.02 * np.asarray(theory.gamma_cor1(alpha, k))
+    v_t = theory.v_t_of(gamma, U, RHO_A, alpha * RHO_A)
+    rhat, v = random_encounters(k.size, v_t.ravel(), rng)  # guardian at rest: v_T/P = v_T
+    sup, escaped, _ = pursue(alpha * rhat, v, k.ravel() * U / RHO_A, b.ravel(), dt=5e-3,
+                             t_max=10.0)
+    assert not escaped.any()
+    # the paper's eq. (7) (k = 1) is not enough for k = 0.5: a radial encounter escapes
+    g7 = 1.02 * theory.gamma_cor1(alpha)
+    v_t = theory.v_t_of(g7, U, RHO_A, alpha * RHO_A)
+    _, esc, _ = pursue([[alpha, 0.0]], [[-v_t, 0.0]], 0.5, 0.01, dt=5e-3, t_max=6.0)
+    assert esc[0]
