@@ -1,0 +1,227 @@
+"""`mosquito export --foxglove IN.mcap -o OUT.mcap`: a recorded run as an MCAP Foxglove opens.
+
+The recording holds msgpack payloads (agent/wire.py) that Foxglove cannot decode. This reads it
+through `logs.reader`, assembles one frame per world tick or mocap frame (`logs.frames`), and
+writes the channels of `logs.foxglove` (protobuf well-known schemas and JSON series) with the
+official foxglove-sdk MCAP writer. Every message keeps the recorded log time, so Foxglove's
+timeline is the run's. The run's `mosquito.run` metadata is copied, and a `mosquito.export`
+record says what was exported from what.
+
+Bad input gets one line (LogError): not an MCAP, not written by `mosquito record`, a schema
+version from the future. A truncated recording (recorder killed) is exported as far as it reads,
+with a warning.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from agent import __version__, wire
+from agent.config import Scenario, scenario_from_dict
+from agent.errors import ConfigError, LogError
+from logs.frames import Frame, FrameAssembler, Note
+
+EXPORT_METADATA = "mosquito.export"
+SOURCE_METADATA = "mosquito.source_run"
+#: wire topics the views are made of (gs telemetry carries the ground station's failsafe)
+VIEW_TOPICS = ("pose", "clock", "cmd", "status", "event", "param", "gs")
+
+
+@dataclass
+class ExportSummary:
+    input: str
+    output: str
+    frames: int = 0
+    frames_incomplete: int = 0
+    events: int = 0
+    series: int = 0
+    messages_in: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+    sim_time_s: float = 0.0
+    wall_s: float = 0.0
+    recovered: bool = False
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def speedup(self) -> float:
+        """Simulated time exported per second of wall time."""
+        return self.sim_time_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+@dataclass
+class Run:
+    """A recorded run opened for viewing: its scenario (if recorded) and its decoded samples."""
+
+    path: Path
+    scenario: Scenario | None
+    metadata: dict[str, dict[str, str]]
+    message_count: int
+    recovered: bool
+    warnings: list[str]
+    _log: Any
+    drops: wire.DropCounter = field(default_factory=wire.DropCounter)
+    commands_skipped: int = 0
+
+    def samples(self, topics: tuple[str, ...] = VIEW_TOPICS) -> Iterator[tuple[int, Any]]:
+        """(log time [ns], decoded wire message) in receive order; bad payloads are counted in
+        `drops` and skipped. Commands are decoded only while a live parameter change is not
+        yet confirmed by every guardian's commands (`CommandGate`): statuses carry the phase
+        and target of every phase change, so the rest of them would change nothing shown."""
+        decode = self.drops.decode_or_count
+        gate = CommandGate()
+        for topic, _args, m in self._log.wire_messages(topics=topics):
+            if topic == "cmd" and not gate.open:
+                self.commands_skipped += 1
+                continue
+            msg = decode(topic, m.data)
+            if msg is not None:
+                gate.see(topic, msg)
+                yield m.log_time, msg
+
+
+class CommandGate:
+    """Open from a `Param` until every guardian heard from has a command with that param_seq."""
+
+    def __init__(self) -> None:
+        self.guardians: set[int] = set()
+        self.pending: int | None = None
+        self.confirmed: set[int] = set()
+
+    @property
+    def open(self) -> bool:
+        return self.pending is not None
+
+    def see(self, topic: str, msg: Any) -> None:
+        if topic == "status":
+            self.guardians.add(msg.id)
+        elif topic == "param":
+            self.pending, self.confirmed = msg.seq, set()
+        elif topic == "cmd" and self.pending is not None:
+            self.guardians.add(msg.id)
+            if msg.param_seq >= self.pending:
+                self.confirmed.add(msg.id)
+            if self.confirmed >= self.guardians:
+                self.pending = None
+
+
+def open_run(path: str | Path) -> Run:
+    """Open a `mosquito record` file; LogError if it is not one (or from a future schema)."""
+    from logs.reader import open_log
+
+    log = open_log(path)
+    if EXPORT_METADATA in log.metadata:
+        raise LogError(f"{path} is already a Foxglove export (it has {EXPORT_METADATA} "
+                       "metadata): open it in Foxglove, or export the recording it came from")
+    run = log.require_run()  # foreign MCAP, future schema: LogError
+    if not any(c.topic.startswith(f"{wire.PREFIX}/{run.swarm}/") for c in log.channels.values()):
+        if log.recovered:
+            raise LogError(f"{path} was cut before its first complete chunk (recorder killed "
+                           "within its first second?): no message to show")
+        raise LogError(f"{path}: no channel of swarm {run.swarm!r}: nothing to show")
+    scenario = None
+    warnings = list(log.warnings)
+    if run.scenario is not None:
+        try:
+            scenario = scenario_from_dict(run.scenario)
+        except ConfigError as exc:
+            warnings.append(f"warning: the recorded scenario does not load ({exc}); "
+                            "drawing with default ranges")
+    return Run(Path(path), scenario, dict(log.metadata), log.message_count, log.recovered,
+               warnings, log)
+
+
+def assembler_for(run: Run) -> FrameAssembler:
+    return FrameAssembler(h_des=run.scenario.gains.h_des if run.scenario is not None else None)
+
+
+def frames_and_notes(run: Run, asm: FrameAssembler | None = None,
+                     on_message: Callable[[], None] | None = None) -> Iterator[Frame | Note]:
+    """Every frame and note of a run, in log-time order of completion."""
+    asm = asm or assembler_for(run)
+    for log_time, msg in run.samples():
+        if on_message is not None:
+            on_message()
+        yield from asm.feed(log_time, msg)
+    yield from asm.flush()
+
+
+def export(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False,
+           progress: bool = False, trail_s: float = 5.0) -> ExportSummary:
+    """Write the Foxglove view of the run at `in_path` to `out_path`; return what was done."""
+    import foxglove
+    from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+    from tqdm import tqdm
+
+    from logs.foxglove import FoxgloveChannels, SceneRenderer, ViewStyle
+
+    in_path, out_path = Path(in_path), Path(out_path)
+    if out_path.exists() and in_path.exists() and os.path.samefile(in_path, out_path):
+        raise LogError(f"-o {out_path} is the input file: give another output path")
+    if out_path.exists() and not overwrite:
+        raise LogError(f"{out_path} exists: remove it or pass --force to overwrite it")
+    t0 = time.perf_counter()
+    run = open_run(in_path)
+    summary = ExportSummary(str(in_path), str(out_path), recovered=run.recovered,
+                            warnings=list(run.warnings))
+    style = ViewStyle.for_scenario(run.scenario, trail_s=trail_s)
+    renderer = SceneRenderer(style)
+    tmp = out_path.with_name(out_path.name + ".partial")
+    ctx = foxglove.Context()
+    try:
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        writer = foxglove.open_mcap(str(tmp), allow_overwrite=True, context=ctx,
+                                    writer_options=MCAPWriteOptions(
+                                        compression=MCAPCompression.Zstd))
+    except Exception as exc:  # the SDK raises its own FoxgloveError
+        raise LogError(f"cannot write {out_path}: {exc}") from None
+    ok = closed = False
+    try:
+        chans = FoxgloveChannels(ctx)
+        bar = tqdm(total=run.message_count, unit="msg", desc="export", disable=not progress,
+                   leave=False)
+        t_first = t_last = None
+        asm = assembler_for(run)
+        for item in frames_and_notes(run, asm, bar.update):
+            if isinstance(item, Note):
+                chans.publish_note(item)
+                continue
+            renderer.observe(item)
+            chans.publish_frame(renderer, item)
+            t_first = item.t if t_first is None else t_first
+            t_last = item.t
+        bar.close()
+        meta = run.metadata.get("mosquito.run")
+        if meta:  # not "mosquito.run": the export is not a recording the log tools could read
+            writer.write_metadata(SOURCE_METADATA, meta)
+        summary.frames = chans.counts["scene"]
+        summary.frames_incomplete = asm.frames_incomplete
+        summary.events = chans.counts["events"]
+        summary.series = chans.counts["series"]
+        summary.messages_in = run.message_count
+        summary.dropped = dict(run.drops.counts)
+        summary.sim_time_s = 0.0 if t_first is None else t_last - t_first
+        writer.write_metadata(EXPORT_METADATA, {
+            "source": in_path.name, "tool": "mosquito export --foxglove",
+            "package_version": __version__, "frames": str(summary.frames),
+            "events": str(summary.events), "recovered": str(run.recovered).lower()})
+        writer.close()
+        closed = True
+        if summary.frames == 0:
+            raise LogError(f"{in_path}: no pose frame in the recording: nothing to show")
+        os.replace(tmp, out_path)
+        ok = True
+    finally:
+        if not ok:
+            if not closed:
+                writer.close()
+            tmp.unlink(missing_ok=True)
+    if run.drops.total:
+        summary.warnings.append(
+            f"warning: {run.drops.total} bad payload(s) skipped ({run.drops.last_error})")
+    summary.wall_s = time.perf_counter() - t0
+    return summary
