@@ -1,0 +1,206 @@
+"""`mosquito animate PATH -o run.gif|run.mp4`: the Fig. 8a view of a recorded run, moving.
+
+Each video frame shows the run at one simulated time: every guardian coloured by its phase
+(the colours of `logs.foxglove`), its trail over the last `trail_s` (5 s, as in Fig. 8a), the
+rho_p and rho_a rings of a pursuer (A2), the intruder in red, the protected point O, and a star
+where a capture happened. Frames come from `logs.frames` (the same frames as the Foxglove
+export). `speed` simulated seconds pass per video second; `fps` frames per video second.
+
+Encoders ship inside their wheels: GIF through imageio's pillow plugin; MP4 (H.264) through
+imageio-ffmpeg's bundled ffmpeg binary, refused with a clear message when that package is not
+installed. Nothing is downloaded at run time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from agent.errors import LogError
+from agent.perception import Phase
+
+FORMATS = (".gif", ".mp4")
+
+
+@dataclass
+class AnimateSummary:
+    output: str
+    frames: int
+    sim_start_s: float
+    sim_end_s: float
+    size_px: int
+    bytes: int = 0
+
+
+@dataclass
+class _Track:
+    """The whole run as dense arrays: tick index x body."""
+
+    t: np.ndarray  # (K,) simulated time [s]
+    ids: list[int]
+    intruder: np.ndarray  # (B,) bool
+    pos: np.ndarray  # (K, B, 2), NaN where a body is absent
+    phase: np.ndarray  # (K, B) int, -1 intruder / absent
+    captures: list[tuple[float, float, float, int]]  # (t, x, y, guardian)
+
+
+def _track(path: str | Path) -> tuple[_Track, object]:
+    from logs.foxglove_export import frames_and_notes, open_run
+    from logs.frames import Frame
+
+    run = open_run(path)
+    frames: list[Frame] = []
+    captures_raw = []
+    for item in frames_and_notes(run):
+        if isinstance(item, Frame):
+            if item.src != (frames[0].src if frames else item.src):
+                continue  # one pose source per picture
+            frames.append(item)
+        elif item.kind == "capture":
+            captures_raw.append(item)
+    if not frames:
+        raise LogError(f"{path}: no pose frame in the recording: nothing to animate")
+    ids = sorted({int(i) for f in frames for i in f.ids.tolist()})
+    col = {i: j for j, i in enumerate(ids)}
+    k, b = len(frames), len(ids)
+    pos = np.full((k, b, 2), np.nan)
+    phase = np.full((k, b), -1, dtype=np.int64)
+    intruder = np.zeros(b, dtype=bool)
+    for n, f in enumerate(frames):
+        cols = [col[int(i)] for i in f.ids.tolist()]
+        pos[n, cols] = f.pos
+        phase[n, cols] = f.phase
+        intruder[cols] |= f.phase < 0
+    t = np.array([f.t for f in frames])
+    captures = []
+    for note in captures_raw:
+        gid = note.data.get("guardian", note.data.get("id"))
+        tc = note.t if note.t is not None else t[-1]
+        if isinstance(gid, int) and gid in col:
+            n = min(int(np.searchsorted(t, tc)), k - 1)
+            x, y = pos[n, col[gid]]
+            captures.append((float(tc), float(x), float(y), gid))
+    return _Track(t, ids, intruder, pos, phase, captures), run.scenario
+
+
+def _limits(tr: _Track, rho_a: float) -> tuple[float, float, float, float]:
+    """A square view around the guardians' whole run (and O), with a margin of rho_a."""
+    g = tr.pos[:, ~tr.intruder].reshape(-1, 2)
+    g = g[np.all(np.isfinite(g), axis=1)]
+    pts = np.vstack([g, np.zeros((1, 2))])
+    lo, hi = pts.min(axis=0) - rho_a, pts.max(axis=0) + rho_a
+    c, half = (lo + hi) / 2, float(np.max(hi - lo)) / 2
+    return c[0] - half, c[0] + half, c[1] - half, c[1] + half
+
+
+def _writer(out: Path, fps: float):
+    import imageio.v2 as iio
+
+    if out.suffix.lower() == ".gif":
+        return iio.get_writer(out, mode="I", duration=1000.0 / fps, loop=0)
+    try:
+        import imageio_ffmpeg  # noqa: F401  (ships the ffmpeg binary in its wheel)
+    except ImportError:
+        raise LogError("MP4 needs the imageio-ffmpeg package (pip install imageio-ffmpeg); "
+                       "or write a .gif") from None
+    return iio.get_writer(out, fps=fps, codec="libx264", quality=7, macro_block_size=16,
+                          ffmpeg_log_level="error")
+
+
+def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: float = 1.0,
+            start: float | None = None, end: float | None = None, size_px: int = 480,
+            trail_s: float = 5.0, progress: bool = True) -> AnimateSummary:
+    """Write the animation of the run at `path` to `out` (.gif or .mp4)."""
+    out = Path(out)
+    if out.suffix.lower() not in FORMATS:
+        raise LogError(f"-o {out}: the animation must be a .gif or an .mp4 file")
+    if fps <= 0 or speed <= 0 or size_px < 64 or trail_s < 0:
+        raise LogError(f"need fps > 0, speed > 0, size >= 64 px, trail >= 0 (got fps={fps}, "
+                       f"speed={speed}, size={size_px}, trail={trail_s})")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+    from tqdm import tqdm
+
+    from logs.foxglove import INTRUDER_COLOUR, PHASE_COLOURS, PROTECTED_COLOUR, ViewStyle
+
+    tr, scenario = _track(path)
+    style = ViewStyle.for_scenario(scenario)
+    t0 = float(tr.t[0]) if start is None else max(float(start), float(tr.t[0]))
+    t1 = float(tr.t[-1]) if end is None else min(float(end), float(tr.t[-1]))
+    if t1 < t0:
+        raise LogError(f"--start {start} / --end {end}: the run spans {tr.t[0]:.2f} to "
+                       f"{tr.t[-1]:.2f} s of simulated time")
+    n_frames = max(1, int(math.floor((t1 - t0) * fps / speed)) + 1)
+    dpi = 100
+    fig = plt.figure(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 0.93))
+    x0, x1, y0, y1 = _limits(tr, style.rho_a)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.plot([0], [0], marker="P", ms=9, color=PROTECTED_COLOUR, ls="none", zorder=3)
+    title = fig.text(0.02, 0.955, "", fontsize=9, family="monospace")
+    trails = [ax.plot([], [], lw=1.2, alpha=0.7, zorder=1)[0] for _ in tr.ids]
+    bodies = ax.scatter(np.zeros(len(tr.ids)), np.zeros(len(tr.ids)), s=36, zorder=4)
+    rings = []
+    for _ in range(4):
+        rp = Circle((0, 0), style.rho_p, fill=False, lw=0.8, ec=PHASE_COLOURS[Phase.PURSUIT])
+        ra = Circle((0, 0), style.rho_a, fill=False, lw=0.8, ls="--", ec=(0.8, 0.7, 0.1))
+        ax.add_patch(rp)
+        ax.add_patch(ra)
+        rings.append((rp, ra))
+    stars = ax.scatter([], [], marker="*", s=160, color=INTRUDER_COLOUR, ec="k", lw=0.5,
+                       zorder=5)
+    try:
+        writer = _writer(out, fps)
+    except OSError as exc:
+        raise LogError(f"cannot write {out}: {exc}") from None
+    bar = tqdm(total=n_frames, unit="frame", desc="animate", disable=not progress, leave=False)
+    try:
+        for j in range(n_frames):
+            tj = t0 + j * speed / fps
+            k = max(0, int(np.searchsorted(tr.t, tj + 1e-9)) - 1)
+            k0 = int(np.searchsorted(tr.t, tr.t[k] - trail_s - 1e-9))
+            cols, offs, pursuers = [], [], []
+            for b, line in enumerate(trails):
+                seg = tr.pos[k0:k + 1, b]
+                line.set_data(seg[:, 0], seg[:, 1])
+                ph = int(tr.phase[k, b])
+                rgb = INTRUDER_COLOUR if tr.intruder[b] else PHASE_COLOURS.get(ph, (0.5,) * 3)
+                line.set_color(rgb)
+                p = tr.pos[k, b]
+                offs.append(p if np.all(np.isfinite(p)) else (np.nan, np.nan))
+                cols.append(rgb)
+                if ph == Phase.PURSUIT and np.all(np.isfinite(p)):
+                    pursuers.append(p)
+            bodies.set_offsets(np.array(offs))
+            bodies.set_facecolors(cols)
+            for n, (rp, ra) in enumerate(rings):
+                vis = n < len(pursuers)
+                rp.set_visible(vis)
+                ra.set_visible(vis)
+                if vis:
+                    rp.center = ra.center = tuple(pursuers[n])
+            done = [c for c in tr.captures if c[0] <= tr.t[k] + 1e-9]
+            stars.set_offsets(np.array([(c[1], c[2]) for c in done]) if done
+                              else np.zeros((0, 2)))
+            n_p = int(np.sum(tr.phase[k] == Phase.PURSUIT))
+            cap = f"  captured by {done[0][3]} at {done[0][0]:.1f} s" if done else ""
+            title.set_text(f"t = {tr.t[k]:5.2f} s  pursuing: {n_p}{cap}")
+            fig.canvas.draw()
+            img = np.asarray(fig.canvas.buffer_rgba())[..., :3]
+            writer.append_data(img)
+            bar.update()
+    finally:
+        bar.close()
+        writer.close()
+        plt.close(fig)
+    return AnimateSummary(str(out), n_frames, t0, t1, size_px, out.stat().st_size)

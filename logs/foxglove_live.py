@@ -1,0 +1,354 @@
+"""The live viewer: a swarm's Zenoh traffic, served to Foxglove over its WebSocket protocol.
+
+    python -m logs.foxglove_live --swarm NAME --connect EP [--port 8765] [--host 127.0.0.1]
+    mosquito view --swarm NAME --connect EP [--port 8765]
+
+One more Zenoh client in its own process, off the hot path. It publishes nothing on Zenoh; it
+never slows the lockstep or the ground station, because:
+
+- its subscriber hands samples to a bounded `RingChannel` (no Python callback on the session's
+  receive path): when the viewer falls behind, the oldest samples are dropped, never queued;
+- it conflates: each pass drains the ring, decodes only the pose cells and clocks of the newest
+  tick (and of the ticks that add a trail point, one per `trail_step_s` of simulated time),
+  decodes every status, event and parameter, and renders at most `--rate` frames per second;
+- it builds no scene for a channel nobody subscribed to, and the SDK's WebSocket server keeps at
+  most `--backlog` messages per client, dropping the oldest for a client that does not read.
+
+Channels and their contents are those of the export (`logs.foxglove`), so the live view and a
+recorded run look the same. Readiness: once the server listens and the subscriber is declared,
+the liveliness token `mosquito/<swarm>/alive/viewer/0` is declared and one line is printed:
+``foxglove viewer: ws://HOST:PORT (swarm NAME)``. SIGINT or SIGTERM stop it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+
+from agent import wire
+from agent.errors import MosquitoError, TransportError
+
+DEFAULT_PORT = 8765
+DEFAULT_HOST = "127.0.0.1"
+#: wire topics the views are made of (the same as the export's)
+VIEW_TOPICS = ("pose", "clock", "cmd", "status", "event", "param", "gs")
+
+
+# ---- helpers for the commands that start a viewer (run, replay, ground-station) -------------
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"port {text!r} is not a number") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port {port} is not in 0..65535")
+    return port
+
+
+def add_foxglove_arg(parser: argparse.ArgumentParser) -> None:
+    """`--foxglove [PORT]`: also start the live Foxglove viewer (args.foxglove: port or None)."""
+    parser.add_argument(
+        "--foxglove", nargs="?", type=_port, const=DEFAULT_PORT, default=None, metavar="PORT",
+        help=f"also serve the swarm live to Foxglove on ws://{DEFAULT_HOST}:PORT "
+             f"(default port {DEFAULT_PORT}); see docs/foxglove.md")
+
+
+def viewer_command(swarm: str, connect: Sequence[str], port: int = DEFAULT_PORT,
+                   host: str = DEFAULT_HOST, scenario: str | None = None) -> list[str]:
+    cmd = [sys.executable, "-m", "logs.foxglove_live", "--swarm", swarm, "--port", str(port),
+           "--host", host]
+    if scenario is not None:
+        cmd += ["--scenario", str(scenario)]
+    for ep in connect:
+        cmd += ["--connect", ep]
+    return cmd
+
+
+def spawn_viewer(swarm: str, connect: Sequence[str] | str, port: int = DEFAULT_PORT,
+                 host: str = DEFAULT_HOST, scenario: str | None = None,
+                 **popen_kw: Any) -> subprocess.Popen:
+    """Start the viewer as a child process (stdout/stderr inherited unless given).
+
+    `scenario`: a preset name or TOML path, for the rho_p / rho_a rings (default: fig5's).
+    Wait for it with `wait_viewer` (its liveliness token); stop it with SIGINT (or
+    `stop_viewer`). `popen_kw` go to `subprocess.Popen` (e.g. `start_new_session=True`).
+    """
+    connect = [connect] if isinstance(connect, str) else list(connect)
+    if not connect:
+        raise TransportError("the Foxglove viewer needs a --connect endpoint (the run's router)")
+    return subprocess.Popen(viewer_command(swarm, connect, port, host, scenario), **popen_kw)
+
+
+def wait_viewer(session, swarm: str, timeout: float = 15.0,
+                proc: subprocess.Popen | None = None) -> None:
+    """Block until the viewer's liveliness token appears (TransportError after `timeout`)."""
+    key = wire.Keys(swarm).alive("viewer", 0)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise TransportError(f"the Foxglove viewer exited with code {proc.returncode} "
+                                 "before it was ready (is the port free?)")
+        if any(r.ok is not None for r in session.liveliness().get(key, timeout=0.5)):
+            return
+        time.sleep(0.05)
+    raise TransportError(f"the Foxglove viewer did not come up within {timeout} s")
+
+
+def stop_viewer(proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
+    """SIGINT, wait, then SIGKILL."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=timeout)
+    return proc.returncode
+
+
+# ---- conflation ------------------------------------------------------------------------------
+
+
+@dataclass
+class Conflater:
+    """Chooses, from a drained batch of raw samples (in arrival order), the few worth decoding.
+
+    Pose cells and clocks are grouped by (source, tick) with a cheap msgpack peek; kept are the
+    newest tick of each source and every tick that starts a new trail step. Of commands and
+    statuses only the newest per key is kept (they only set a guardian's phase, target and
+    h_des). Events, parameters and ground-station telemetry are all kept.
+    """
+
+    trail_step_s: float
+    _next_trail: dict[str, float] = field(default_factory=dict)
+    skipped: int = 0
+
+    def select(self, batch: list[tuple[str, str, bytes, int]]
+               ) -> list[tuple[str, str, bytes, int]]:
+        """batch: (topic, key, payload, receive time [ns]); returns a sub-list, same order."""
+        group_of: dict[int, tuple[str, int]] = {}
+        times: dict[tuple[str, int], float] = {}
+        last_of_key: dict[str, int] = {}
+        for n, (topic, key, payload, _) in enumerate(batch):
+            if topic in ("cmd", "status"):
+                last_of_key[key] = n
+            elif topic in ("pose", "clock"):
+                try:
+                    d = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+                    group = (str(d["src"]), int(d["tick"]))
+                    times[group] = float(d["t"])
+                except Exception:  # not msgpack, or no src/tick/t: decode() counts it
+                    continue
+                group_of[n] = group
+        keep: set[tuple[str, int]] = set()
+        newest: dict[str, int] = {}
+        for src, tick in sorted(times):
+            newest[src] = tick
+            t = times[(src, tick)]
+            nxt = self._next_trail.get(src, -float("inf"))
+            if t < nxt - 10 * self.trail_step_s:  # time went back (a replay restarted)
+                nxt = -float("inf")
+            if t >= nxt - 1e-9:
+                keep.add((src, tick))
+                self._next_trail[src] = t + self.trail_step_s
+        keep.update(newest.items())
+        keep_n = set(last_of_key.values())
+        out = []
+        for n, item in enumerate(batch):
+            topic = item[0]
+            if topic in ("cmd", "status"):
+                ok = n in keep_n
+            elif topic in ("pose", "clock"):
+                ok = n not in group_of or group_of[n] in keep
+            else:
+                ok = True
+            if ok:
+                out.append(item)
+            else:
+                self.skipped += 1
+        return out
+
+
+# ---- the viewer ------------------------------------------------------------------------------
+
+
+@dataclass
+class ViewerStats:
+    received: int = 0
+    decoded: int = 0
+    conflated: int = 0
+    frames: int = 0
+    rendered: int = 0
+    events: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+
+
+class Viewer:
+    """Serves one swarm to Foxglove; `run(stop)` blocks until `stop` is set."""
+
+    def __init__(self, session, swarm: str, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+                 rate_hz: float = 30.0, backlog: int = 256, ring: int = 8192,
+                 scenario=None) -> None:
+        import foxglove
+        import zenoh
+
+        from logs.foxglove import FoxgloveChannels, SceneRenderer, ViewStyle
+        from logs.frames import FrameAssembler
+
+        self.keys = wire.Keys(swarm)
+        self.period = 1.0 / rate_hz
+        self.stats = ViewerStats()
+        self.drops = wire.DropCounter()
+        self.style = ViewStyle.for_scenario(scenario)
+        self.renderer = SceneRenderer(self.style)
+        self.assembler = FrameAssembler(scenario.gains.h_des if scenario is not None else None)
+        self.conflater = Conflater(self.style.trail_step_s)
+        self._latest = None
+        self.context = foxglove.Context()
+        self.channels = FoxgloveChannels(self.context)
+        try:
+            self.server = foxglove.start_server(
+                name=f"mosquito {swarm}", host=host, port=port, context=self.context,
+                message_backlog_size=backlog)
+        except Exception as exc:  # FoxgloveError: address in use, ...
+            raise TransportError(f"cannot serve Foxglove on {host}:{port} ({exc}); is the "
+                                 "port in use? pass another port") from None
+        self.port = self.server.port
+        # one subscriber, so samples keep their order across keys (cells, then the clock)
+        self.sub = session.declare_subscriber(self.keys.all(), zenoh.handlers.RingChannel(ring))
+        self.token = session.liveliness().declare_token(self.keys.alive("viewer", 0))
+
+    def _drain(self) -> list[tuple[str, str, bytes, int]]:
+        batch = []
+        now = time.time_ns()
+        prefix = len(self.keys.root) + 1
+        while (s := self.sub.try_recv()) is not None:
+            key = str(s.key_expr)
+            topic = key[prefix:].split("/", 1)[0]
+            if topic in VIEW_TOPICS:
+                batch.append((topic, key, s.payload.to_bytes(), now))
+        return batch
+
+    def step(self) -> bool:
+        """One pass: drain, conflate, decode, assemble; True if a new frame is waiting."""
+        from logs.frames import Frame
+
+        batch = self._drain()
+        if not batch:
+            return False
+        self.stats.received += len(batch)
+        got = False
+        for topic, _key, payload, t_ns in self.conflater.select(batch):
+            msg = self.drops.decode_or_count(topic, payload)
+            if msg is None:
+                continue
+            self.stats.decoded += 1
+            for item in self.assembler.feed(t_ns, msg):
+                if isinstance(item, Frame):
+                    self.renderer.observe(item)
+                    self._latest = item
+                    self.stats.frames += 1
+                    got = True
+                else:
+                    self.channels.publish_note(item)
+                    self.stats.events += 1
+        self.stats.conflated = self.conflater.skipped
+        return got
+
+    def render(self) -> None:
+        if self._latest is None:
+            return
+        self.channels.publish_frame(self.renderer, self._latest, only_subscribed=True)
+        self._latest = None
+        self.stats.rendered += 1
+
+    def run(self, stop: threading.Event) -> None:
+        next_render = time.monotonic()
+        while not stop.is_set():
+            self.step()
+            now = time.monotonic()
+            if now >= next_render:
+                self.render()
+                next_render = now + self.period
+            stop.wait(max(0.001, min(self.period / 2, next_render - time.monotonic())))
+        self.stats.dropped = dict(self.drops.counts)
+
+    def close(self) -> None:
+        try:
+            self.token.undeclare()
+            self.sub.undeclare()
+        finally:
+            self.server.stop()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from agent.transport import add_transport_args, session_from_args
+
+    parser = argparse.ArgumentParser(prog="python -m logs.foxglove_live",
+                                     description=__doc__.split("\n\n")[0])
+    add_view_args(parser)
+    add_transport_args(parser)
+    args = parser.parse_args(argv)
+    try:
+        return serve(args, session_from_args)
+    except MosquitoError as exc:
+        print(f"foxglove viewer: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def add_view_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--swarm", required=True, help="the swarm to watch (mosquito/NAME/**)")
+    parser.add_argument("--port", type=_port, default=DEFAULT_PORT,
+                        help=f"WebSocket port (default {DEFAULT_PORT}; 0: any free port)")
+    parser.add_argument("--host", default=DEFAULT_HOST,
+                        help=f"address to serve on (default {DEFAULT_HOST}; 0.0.0.0: all)")
+    parser.add_argument("--scenario", default=None, metavar="NAME_OR_FILE",
+                        help="draw with this scenario's rho_p, rho_a (default: fig5's ranges)")
+    parser.add_argument("--rate", type=float, default=30.0, metavar="HZ",
+                        help="at most this many scene updates per second (default 30)")
+
+
+def serve(args: argparse.Namespace, session_factory) -> int:
+    """Run a viewer until SIGINT/SIGTERM (the handler of `mosquito view`)."""
+    from agent.config import load_scenario
+
+    wire.check_name("swarm name", args.swarm)
+    if not 0 < args.rate <= 1000:
+        raise TransportError(f"--rate {args.rate} must be in (0, 1000] Hz")
+    scenario = load_scenario(args.scenario) if args.scenario else None
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    session = session_factory(args)
+    try:
+        viewer = Viewer(session, args.swarm, args.host, args.port, rate_hz=args.rate,
+                        scenario=scenario)
+        try:
+            print(f"foxglove viewer: ws://{args.host}:{viewer.port} (swarm {args.swarm})",
+                  flush=True)
+            viewer.run(stop)
+        finally:
+            viewer.close()
+    finally:
+        session.close()
+    s = viewer.stats
+    print(json.dumps({"received": s.received, "decoded": s.decoded, "conflated": s.conflated,
+                      "frames": s.frames, "rendered": s.rendered, "events": s.events,
+                      "dropped": s.dropped}), file=sys.stderr, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
