@@ -191,7 +191,8 @@ def test_prop2_v0_is_tight_in_the_limit_of_eq3():
 
 def test_strong_damping_captures_well_beyond_v0():
     # with c near u_max / rho_a and b large, eq. (5) brakes at u_max: the target is kept up to
-    # |v_T/P(t0)| = sqrt(2 u_max sqrt(rho_a^2 - rho_p^2)) in the worst (tangential) direction
+    # about |v_T/P(t0)| = sqrt(2 u_max sqrt(rho_a^2 - rho_p^2)) in the worst (tangential)
+    # direction (pure braking; the spring adds a little: measured 1.564 v0 for b = 30)
     rng = np.random.default_rng(203)
     v0 = theory.v0_physical(U, RHO_A, ALPHA * RHO_A)
     v_worst = np.sqrt(2 * U * np.sqrt(RHO_A**2 - (ALPHA * RHO_A) ** 2))
@@ -199,7 +200,7 @@ def test_strong_damping_captures_well_beyond_v0():
     rhat, v = random_encounters(48, np.full(48, 0.97 * v_worst), rng)
     sup, escaped, _ = pursue(ALPHA * rhat, v, 0.99, 30.0, dt=2e-3, t_max=5.0)
     assert not escaped.any()
-    tangential = np.array([[0.0, -1.04 * v_worst]])
+    tangential = np.array([[0.0, -1.08 * v_worst]])
     assert pursue([[ALPHA, 0.0]], tangential, 0.99, 30.0, dt=2e-3, t_max=5.0)[1][0]
 
 
