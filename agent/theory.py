@@ -165,10 +165,10 @@ def thresholds(alpha) -> dict[str, float | np.ndarray]:
 def region_code(alpha, gamma):
     """The region of Fig. 3 for each (alpha, Gamma), as an integer array (broadcasts).
 
-    1 = R1, Gamma < 1: a static guardian never captures (Prop. 1, eq. 1);
+    1 = R1, Gamma < 1: a static guardian never captures (Prop. 1, eq. (1));
     2 = R2, Cor. 2 curve < Gamma <= 2 / (1 - alpha): a circling swarm is guaranteed to capture
-        (Cor. 2, eq. 8) but a static one is not (Cor. 1, eq. 7);
-    3 = R3, Gamma > 2 / (1 - alpha): a static guardian is guaranteed to capture (Cor. 1, eq. 7);
+        (Cor. 2, eq. (8)) but a static one is not (Cor. 1, eq. (7));
+    3 = R3, Gamma > 2 / (1 - alpha): a static guardian is guaranteed to capture (Cor. 1, eq. (7));
     0 = 1 <= Gamma <= Cor. 2 curve: the paper neither guarantees nor rules out capture;
     -1 = invalid input (alpha outside (0, 1), Gamma not a positive number).
     Since 1 < Cor. 2 curve < Cor. 1 curve on (0, 1) (see `gamma_cor2`), the cases are disjoint.
@@ -186,8 +186,8 @@ def region_code(alpha, gamma):
 def region(alpha: float, gamma: float) -> str | None:
     """The region of Fig. 3: "R1", "R2", "R3", or None where the paper guarantees nothing.
 
-    Scalar form of `region_code` (eqs. 1, 7, 8); raises ValueError for alpha outside (0, 1) or a
-    Gamma that is not a positive finite number.
+    Scalar form of `region_code` (eqs. (1), (7) and (8)); raises ValueError for alpha outside
+    (0, 1) or a Gamma that is not a positive finite number.
     """
     code = int(region_code(alpha, gamma))
     if code < 0:
@@ -247,7 +247,7 @@ def baseline_energy(*, v_t, u_max, rho_p, rho_a, potential: str = "saturated", k
 def circular_speed(r, *, u_max, potential: str = "saturated", k_center=None):
     """v*_max of eq. (12): the speed of a circular orbit of radius r [m/s].
 
-    sqrt(u_max r) for the saturated force (the paper's eq. 12); sqrt(K_center) r unsaturated;
+    sqrt(u_max r) for the saturated force (the paper's eq. (12)); sqrt(K_center) r unsaturated;
     sqrt(r min(K_center r, u_max)) in general, so that omega = 1 is a circle in every form.
     """
     _check_potential(potential, k_center)
@@ -284,8 +284,8 @@ def orbit_from_eps_omega(eps, omega, *, v_t, u_max, rho_p, rho_a, potential: str
                          k_center=None) -> tuple[float, float]:
     """(R_min [m], v_max [m/s]) of the orbit with energy eps and roundness omega, Remark 2.
 
-    The inverse of `eps_omega_from_orbit`, in closed form. With E = eps E0 (eq. 11) and
-    v*_max = omega v_max (eq. 12):
+    The inverse of `eps_omega_from_orbit`, in closed form. With E = eps E0 (eq. (11)) and
+    v*_max = omega v_max (eq. (12)):
     saturated:   E = v^2 (1/2 + omega^2),  R = omega^2 v^2 / u_max;
     unsaturated: E = v^2 (1 + omega^2) / 2,  R = omega v / sqrt(K_center);
     general:     the unsaturated branch while R < u_max / K_center, otherwise

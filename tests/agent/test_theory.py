@@ -282,3 +282,53 @@ def test_inverse_map_signature_is_what_simulator_initial_calls():
     eps, omega = theory.eps_omega_from_orbit(r_min, v_max, v_t=s.v_t, u_max=1.0,
                                              rho_p=0.5, rho_a=1.0)
     assert (eps, omega) == pytest.approx((1.2, 0.6), rel=1e-12)
+
+
+# ---- docstrings cite the equations -------------------------------------------------------------
+
+THEORY_EQUATIONS = {
+    "alpha_of": "eq. (2)",
+    "gamma_of": "eq. (2)",
+    "alpha_gamma": "eq. (2)",
+    "v_t_of": "eq. (2)",
+    "v0_over_vt": "eq. (6)",
+    "v0_of": "eq. (6)",
+    "v0_physical": "eq. (6)",
+    "capture_speed_bound": "Prop. 2",
+    "gamma_prop1": "eq. (1)",
+    "gamma_cor1": "eq. (7)",
+    "gamma_cor2": "eq. (8)",
+    "cor2_lhs": "eq. (8)",
+    "thresholds": "eq. (1)",
+    "region_code": "eq. (7)",
+    "region": "eqs. (1), (7) and (8)",
+    "potential_energy": "Remark 1",
+    "energy": "eq. (10)",
+    "baseline_energy": "eq. (11)",
+    "circular_speed": "eq. (12)",
+    "eps_omega_from_orbit": "eq. (11)",
+    "orbit_from_eps_omega": "Remark 2",
+}
+#: functions whose computing line must carry the equation as a comment
+COMMENTED = {"alpha_of": "eq. (2)", "gamma_of": "eq. (2)", "v_t_of": "eq. (2)",
+             "v0_over_vt": "eq. (6)", "v0_of": "eq. (6)", "v0_physical": "eq. (6)",
+             "gamma_cor1": "eq. (7)", "gamma_cor2": "eq. (8)", "cor2_lhs": "eq. (8)",
+             "region_code": "eq. (8)", "energy": "eq. (10)", "baseline_energy": "eq. (11)",
+             "circular_speed": "eq. (12)", "eps_omega_from_orbit": "eq. (12)",
+             "orbit_from_eps_omega": "eq. (11)", "potential_energy": "Remark 1"}
+
+
+@pytest.mark.parametrize("name,citation", sorted(THEORY_EQUATIONS.items()))
+def test_theory_docstrings_cite_their_equation(name, citation):
+    fn = getattr(theory, name)
+    assert citation in (fn.__doc__ or ""), f"{name}'s docstring does not cite {citation}"
+    if name in COMMENTED:
+        src = inspect.getsource(fn)
+        assert any("#" in line and COMMENTED[name] in line.split("#", 1)[1]
+                   for line in src.splitlines()), f"{name}: no '# {COMMENTED[name]}' comment"
+
+
+def test_every_public_theory_function_is_mapped():
+    public = {n for n, f in vars(theory).items() if inspect.isfunction(f)
+              and f.__module__ == theory.__name__ and not n.startswith("_")}
+    assert public == set(THEORY_EQUATIONS) and set(theory.__all__) >= public
