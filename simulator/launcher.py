@@ -1,0 +1,489 @@
+"""`mosquito run`: one command that hosts the router, starts the world, the recorder and N agents,
+runs the scenario, prints a summary and leaves no process behind.
+
+Order (each step waits on a liveliness token, never on a sleep):
+
+1. validate the scenario and the overrides (`--agents` sets swarm.n, `--duration`
+   timing.duration_s, `--seed` the seed), and `--record`'s prerequisites: nothing starts if
+   anything is wrong;
+2. host a router-mode Zenoh session on a free loopback port (or `--port`), or with `--connect`
+   join an external router; the endpoint is printed so `mosquito param` can reach the swarm;
+3. start the world (`python -m simulator`) and wait for `alive/world/0`;
+4. with `--record PATH`: start `python -m logs.recorder --swarm S --out PATH --connect EP
+   --metadata-json FILE` and wait for `alive/recorder/0`;
+5. start agents 0..N-1 (`python -m agent`) and wait for every `alive/agent/<i>`; the world
+   starts ticking once it has seen them all;
+6. wait for the world's `run_end` event (or its exit); an agent that dies is the world's
+   business (declared lost, failsafe); the world or the recorder dying ends the run;
+7. tear down: agents first, then the world, the recorder last (so it records everything);
+   each gets SIGINT, a grace period, then SIGKILL of its process group. Ctrl-C and SIGTERM at any
+   point run the same teardown.
+
+Every child runs in its own session (process group) with its stdout/stderr in a log directory
+(`--logs DIR`, else a temporary one that is removed after a clean run). The router session runs
+no Python callback: the launcher watches tokens and events through ring channels it drains.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from agent import __version__, wire
+from agent.config import Scenario, load_scenario
+from agent.errors import RunError
+
+GRACE_S = 5.0
+"""how long a child may take to exit after SIGINT before its group is killed [s]"""
+
+
+@dataclass
+class RunOptions:
+    """What `mosquito run` was asked to do (the CLI flags, typed)."""
+
+    scenario: str
+    agents: int | None = None
+    seed: int | None = None
+    duration: float | None = None
+    realtime: bool = False
+    record: Path | None = None
+    swarm: str | None = None
+    port: int | None = None
+    connect: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=list)
+    zenoh_config: Path | None = None
+    logs: Path | None = None
+    start_timeout_s: float | None = None
+    """how long to wait for every token (default: 30 s + 1.5 s per agent)"""
+
+
+def resolve_scenario(opts: RunOptions) -> Scenario:
+    """The validated scenario with the command-line overrides (raises ConfigError)."""
+    overrides: dict[str, Any] = {}
+    if opts.agents is not None:
+        overrides["swarm.n"] = opts.agents
+    if opts.duration is not None:
+        overrides["timing.duration_s"] = opts.duration
+    if opts.seed is not None:
+        overrides["seed"] = opts.seed
+    return load_scenario(opts.scenario, overrides)
+
+
+def scenario_toml(scenario: Scenario) -> str:
+    """TOML text that `load_scenario` reads back as the same scenario (children get this)."""
+    data = scenario.to_dict()
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise RunError(f"cannot write {v!r} to TOML")  # pragma: no cover
+
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for section, table in data.items():
+        if isinstance(table, dict):
+            lines.append(f"\n[{section}]")
+            lines += [f"{k} = {value(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _git_revision() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5, cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+class Child:
+    """One supervised process in its own process group, output to files."""
+
+    def __init__(self, name: str, args: list[str], log_dir: Path):
+        self.name = name
+        self.out_path = log_dir / f"{name}.out"
+        self.err_path = log_dir / f"{name}.err"
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        with open(self.out_path, "wb") as out, open(self.err_path, "wb") as err:
+            self.proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=err,
+                                         stdin=subprocess.DEVNULL, start_new_session=True,
+                                         env=env)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, grace: float = GRACE_S) -> int | None:
+        """SIGINT, wait up to `grace`, then SIGKILL the whole group; the exit code."""
+        return stop_all([self], grace)[0]
+
+    def json_lines(self) -> list[dict]:
+        """The JSON objects the child printed on stdout, one per line."""
+        out = []
+        try:
+            text = self.out_path.read_text(errors="replace")
+        except OSError:
+            return out
+        for line in text.splitlines():
+            line = line.strip()
+            if line.startswith("{"):
+                try:
+                    out.append(json.loads(line))
+                except json.JSONDecodeError:
+                    pass
+        return out
+
+    def stderr_tail(self, lines: int = 8) -> str:
+        try:
+            return "\n".join(self.err_path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+def stop_all(children: list[Child], grace: float = GRACE_S) -> list[int | None]:
+    """SIGINT every child at once, wait up to `grace` for all, then SIGKILL each group."""
+    for child in children:
+        if child.alive():
+            _killpg(child.pid, signal.SIGINT)
+    deadline = time.monotonic() + grace
+    codes = []
+    for child in children:
+        try:
+            child.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+        _killpg(child.pid, signal.SIGKILL)  # the group: grandchildren too
+        try:
+            codes.append(child.proc.wait(timeout=5))
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            codes.append(None)
+    return codes
+
+
+def _killpg(pid: int, sig: int) -> None:
+    try:
+        os.killpg(pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+class Launcher:
+    """The supervisor of one run (see the module docstring)."""
+
+    def __init__(self, opts: RunOptions, log: TextIO = sys.stderr):
+        self.opts = opts
+        self.log = log
+        self.scenario = resolve_scenario(opts)  # before anything starts
+        self.n = self.scenario.swarm.n
+        if opts.record is not None and importlib.util.find_spec("logs.recorder") is None:
+            raise RunError(
+                "--record needs the recorder (logs/recorder.py), which this tree does not have "
+                "yet; run without --record")
+        if opts.record is not None and Path(opts.record).exists():
+            raise RunError(f"--record {opts.record} exists; give a new file name")
+        self.swarm = opts.swarm or f"run-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        self.keys = wire.Keys(self.swarm)
+        self.children: dict[str, Child] = {}
+        self.agents: list[Child] = []
+        self.tokens: set[str] = set()
+        self.statuses: dict[int, dict] = {}
+        self.run_end: dict | None = None
+        self.lost_seen: list[int] = []
+        self._tmp: tempfile.TemporaryDirectory | None = None
+
+    # ---- Zenoh ------------------------------------------------------------------------------
+    def _open(self) -> None:
+        from agent.transport import free_tcp_port, make_config, open_session
+
+        o = self.opts
+        if o.connect:
+            self.endpoints = list(o.connect)
+            conf = make_config("client", o.connect, [], o.zenoh_config)
+        else:
+            port = o.port or free_tcp_port()
+            self.endpoints = [f"tcp/127.0.0.1:{port}"]
+            conf = make_config("router", [], self.endpoints + list(o.listen), o.zenoh_config)
+        self.session = open_session(conf)
+        import zenoh
+
+        ring = zenoh.handlers.RingChannel
+        live = self.session.liveliness()
+        self._alive = live.declare_subscriber(self.keys.alive_all(), ring(4096), history=True)
+        self._events = self.session.declare_subscriber(self.keys.event_all(), ring(4096))
+        self._status = self.session.declare_subscriber(self.keys.status_all(), ring(8192))
+
+    def _drain(self) -> None:
+        import zenoh
+
+        while (s := self._alive.try_recv()) is not None:
+            key = str(s.key_expr)
+            if s.kind == zenoh.SampleKind.PUT:
+                self.tokens.add(key)
+            else:
+                self.tokens.discard(key)
+        while (s := self._events.try_recv()) is not None:
+            ev = wire.DropCounter().decode_or_count("event", s.payload.to_bytes())
+            if ev is None:
+                continue
+            if ev.kind == "run_end":
+                self.run_end = ev.data
+            elif ev.kind == "agent_lost":
+                self.lost_seen.append(ev.data.get("guardian"))
+                print(f"mosquito run: t = {ev.t:.2f} s: agent {ev.data.get('guardian')} lost "
+                      f"({ev.data.get('reason')}), failsafe applied", file=self.log)
+        while (s := self._status.try_recv()) is not None:
+            st = wire.DropCounter().decode_or_count("status", s.payload.to_bytes())
+            if st is not None:
+                self.statuses[st.id] = st.counters
+
+    def _wait_tokens(self, keys: list[str], what: str, timeout: float,
+                     watch: list[Child]) -> None:
+        deadline = time.monotonic() + timeout
+        while True:
+            self._drain()
+            if all(k in self.tokens for k in keys):
+                return
+            for child in watch:
+                if not child.alive():
+                    raise RunError(f"{child.name} exited (code {child.proc.returncode}) before "
+                                   f"it was ready:\n{child.stderr_tail()}")
+            if time.monotonic() > deadline:
+                missing = [k for k in keys if k not in self.tokens]
+                raise RunError(f"timed out after {timeout:.0f} s waiting for {what} "
+                               f"({len(missing)} not ready, e.g. {missing[0]})")
+            time.sleep(0.02)  # polling our own ring channels, not waiting for readiness
+
+    # ---- the run ------------------------------------------------------------------------------
+    def _start(self, name: str, args: list[str]) -> Child:
+        child = Child(name, args, self.log_dir)
+        self.children[name] = child
+        return child
+
+    def _transport_args(self) -> list[str]:
+        args = []
+        for ep in self.endpoints:
+            args += ["--connect", ep]
+        if self.opts.zenoh_config:
+            args += ["--zenoh-config", str(self.opts.zenoh_config)]
+        return args
+
+    def run(self) -> dict[str, Any]:
+        o, s = self.opts, self.scenario
+        if o.logs:
+            self.log_dir = Path(o.logs)
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+        else:
+            self._tmp = tempfile.TemporaryDirectory(prefix="mosquito-run-")
+            self.log_dir = Path(self._tmp.name)
+        config = self.log_dir / "scenario.toml"
+        config.write_text(scenario_toml(s))
+        self._open()
+        ep = self.endpoints[0]
+        print(f"mosquito run: swarm {self.swarm} on {ep}; live parameters: mosquito param "
+              f"--swarm {self.swarm} --connect {ep} h_des 0.8", file=self.log, flush=True)
+        timeout = o.start_timeout_s or 30.0 + 1.5 * self.n
+        t0 = time.monotonic()
+        world = self._start("world", ["-m", "simulator", "--swarm", self.swarm, "--config",
+                                      str(config), "--seed", str(s.seed),
+                                      *(["--realtime"] if o.realtime else []),
+                                      *self._transport_args()])
+        self._wait_tokens([self.keys.alive("world", 0)], "the world", timeout, [world])
+        if o.record is not None:
+            meta = self.log_dir / "metadata.json"
+            meta.write_text(json.dumps(self.metadata(), indent=1))
+            Path(o.record).parent.mkdir(parents=True, exist_ok=True)
+            rec = self._start("recorder", ["-m", "logs.recorder", "--swarm", self.swarm,
+                                           "--out", str(o.record), "--metadata-json", str(meta),
+                                           *self._transport_args()])
+            self._wait_tokens([self.keys.alive("recorder", 0)], "the recorder", timeout,
+                              [world, rec])
+        for i in range(self.n):
+            self.agents.append(self._start(f"agent{i}", [
+                "-m", "agent", "--id", str(i), "--swarm", self.swarm, "--config", str(config),
+                *self._transport_args()]))
+        self._wait_tokens([self.keys.alive("agent", i) for i in range(self.n)],
+                          f"{self.n} agents", timeout, [world, *self.children.values()])
+        startup_s = time.monotonic() - t0
+        print(f"mosquito run: {self.n} agents up in {startup_s:.1f} s; running "
+              f"{s.timing.duration_s:g} s of {s.name} "
+              f"({'real time' if o.realtime else 'lockstep'})", file=self.log, flush=True)
+        try:
+            self._supervise(world)
+        except KeyboardInterrupt:  # Ctrl-C during the run: tear down, report what ran
+            print("mosquito run: interrupted, tearing down", file=self.log, flush=True)
+            counters = self.teardown()
+            return self.finish(self._world_summary(world), startup_s, counters)
+        return self.finish(self._world_summary(world), startup_s)
+
+    def _supervise(self, world: Child) -> None:
+        """Until run_end: report dead agents (the world handles them), fail on world/recorder."""
+        reported: set[str] = set()
+        while self.run_end is None and world.alive():
+            self._drain()
+            for child in self.children.values():
+                if child.name in reported or child.alive() or child is world:
+                    continue
+                reported.add(child.name)
+                if child.name == "recorder":
+                    raise RunError(f"the recorder exited (code {child.proc.returncode}):\n"
+                                   f"{child.stderr_tail()}")
+                print(f"mosquito run: {child.name} exited (code {child.proc.returncode})",
+                      file=self.log)
+            time.sleep(0.05)  # supervision period
+
+    def _world_summary(self, world: Child) -> dict:
+        try:
+            world.proc.wait(timeout=GRACE_S * 2)
+        except subprocess.TimeoutExpired:
+            pass
+        lines = [d for d in world.json_lines() if "ticks" in d]
+        if lines:
+            return lines[-1]
+        if self.run_end is not None:
+            return dict(self.run_end)
+        raise RunError(f"the world exited (code {world.proc.returncode}) without a summary:\n"
+                       f"{world.stderr_tail()}")
+
+    def finish(self, world: dict, startup_s: float, counters: dict[int, dict] | None = None
+               ) -> dict[str, Any]:
+        if counters is None:
+            counters = self.teardown()
+        totals: dict[str, int] = {}
+        for c in counters.values():
+            for k, v in c.items():
+                totals[k] = totals.get(k, 0) + int(v)
+        agents_dropped = totals.get("dropped", 0)
+        summary = dict(world)
+        summary.update({
+            "swarm": self.swarm,
+            "scenario": self.scenario.name,
+            "endpoint": self.endpoints[0],
+            "agents": self.n,
+            "seed": self.scenario.seed,
+            "samples_dropped": int(world.get("samples_dropped", 0)) + agents_dropped,
+            "dropped_by": {"world": int(world.get("samples_dropped", 0)),
+                           "agents": agents_dropped},
+            "agent_totals": totals,
+            "agents_reporting": sorted(counters),
+            "startup_s": startup_s,
+            "interrupted": bool(world.get("interrupted")),
+        })
+        if self.opts.record is not None:
+            rec = self.children.get("recorder")
+            info = rec.json_lines()[-1] if rec and rec.json_lines() else {}
+            summary["record"] = {"path": str(self.opts.record), **info}
+        return summary
+
+    def teardown(self) -> dict[int, dict]:
+        """Agents, then the world, then the recorder; each SIGINT, grace, SIGKILL."""
+        counters: dict[int, dict] = {}
+        try:
+            stop_all(self.agents)
+            world = self.children.get("world")
+            if world is not None:
+                world.stop()
+            rec = self.children.get("recorder")
+            if rec is not None:
+                rec.stop(grace=GRACE_S * 2)
+        except KeyboardInterrupt:  # a second Ctrl-C: no more grace
+            for child in self.children.values():
+                _killpg(child.pid, signal.SIGKILL)
+            raise
+        finally:
+            for child in self.children.values():
+                if child.alive():
+                    child.stop(grace=0.0)
+        for i, child in enumerate(self.agents):
+            for d in child.json_lines():
+                if "counters" in d:
+                    counters[i] = d["counters"]
+            if i not in counters and i in self.statuses:  # killed: its last status
+                counters[i] = self.statuses[i]
+        return counters
+
+    def metadata(self) -> dict[str, Any]:
+        return {"scenario": self.scenario.to_dict(), "seed": self.scenario.seed,
+                "swarm": self.swarm, "agents": self.n,
+                "mode": "realtime" if self.opts.realtime else "lockstep",
+                "package_version": __version__, "git_revision": _git_revision(),
+                "host": socket.gethostname(), "endpoint": self.endpoints[0],
+                "command": sys.argv, "started_unix_s": time.time()}
+
+    def close(self) -> None:
+        for child in self.children.values():
+            if child.alive():
+                child.stop(grace=1.0)
+        session = getattr(self, "session", None)
+        if session is not None:
+            session.close()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+
+
+def run(opts: RunOptions, log: TextIO = sys.stderr) -> dict[str, Any]:
+    """Run one swarm; the summary dict (``interrupted: true`` after Ctrl-C during the run).
+
+    Raises ConfigError (before anything starts), RunError or TransportError; every child is
+    gone when it returns or raises, and a failed run's child logs are kept and named.
+    """
+    launcher = Launcher(opts, log)
+    try:
+        return launcher.run()
+    except BaseException:
+        launcher.teardown()
+        if launcher._tmp is not None:
+            kept = Path(tempfile.mkdtemp(prefix="mosquito-run-failed-"))
+            for p in Path(launcher._tmp.name).glob("*"):
+                try:
+                    (kept / p.name).write_bytes(p.read_bytes())
+                except OSError:
+                    pass
+            print(f"mosquito run: child logs kept in {kept}", file=log)
+        raise
+    finally:
+        launcher.close()
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    """The human-readable summary."""
+    lines = [
+        f"{s['scenario']}: {s['agents']} agents, seed {s['seed']}, {s['ticks']} ticks "
+        f"({s['sim_time_s']:g} s simulated, {s['mode']})",
+    ]
+    if s.get("captured"):
+        lines.append(f"captured by guardian {s['capturer']} at t = {s['t_capture_s']:.2f} s")
+    else:
+        lines.append("not captured")
+    lines.append(f"closest approach to a guardian {s['closest_approach_m']:.3f} m, to O "
+                 f"{s['closest_to_origin_m']:.3f} m")
+    lost = s.get("agents_lost") or []
+    lines.append(f"agents lost: {', '.join(map(str, lost)) if lost else 'none'}; samples "
+                 f"dropped: {s['samples_dropped']}")
+    if s.get("ticks_per_s"):
+        lines.append(f"{s['ticks_per_s']:.0f} ticks/s over {s['wall_s']:.1f} s "
+                     f"(start-up {s['startup_s']:.1f} s)")
+    if "record" in s:
+        r = s["record"]
+        lines.append(f"recorded {r.get('path')} ({r.get('written', '?')} messages written)")
+    if s.get("interrupted"):
+        lines.append("interrupted")
+    return "\n".join(lines)
