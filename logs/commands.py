@@ -37,6 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="republish under another swarm name")
     p.add_argument("--wait", type=float, default=5.0, metavar="S",
                    help="wait up to S s for a subscriber before the first message (default 5)")
+    p.add_argument("--linger", type=float, default=1.0, metavar="S",
+                   help="keep the session open S s after the last message (default 1): closing "
+                        "a Zenoh session drops what is still queued")
     add_transport_args(p)
     p.set_defaults(handler=_replay)
 
@@ -60,6 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--out", type=Path, default=Path("run.png"), help="PNG to write")
     p.add_argument("--tail", type=float, default=5.0, metavar="S",
                    help="trajectory tails of the last S seconds (Fig. 8a: 5)")
+    p.add_argument("--at", type=float, default=None, metavar="T",
+                   help="panel (a) at simulation time T [s] (default: the end of the run)")
     p.set_defaults(handler=_plot)
 
     p = sub.add_parser("info", help="channels, counts, duration, metadata of a log")
@@ -116,7 +121,8 @@ def _replay(args: argparse.Namespace) -> int:
     from logs.replay import ReplayOptions, replay
 
     opts = ReplayOptions(rate=None if args.fast else args.rate, start_s=args.start,
-                         end_s=args.end, loop=args.loop, swarm=args.swarm, wait_s=args.wait)
+                         end_s=args.end, loop=args.loop, swarm=args.swarm, wait_s=args.wait,
+                         linger_s=args.linger)
     log = open_log(args.path)
     _warn(log.warnings)
     log.require_run()
@@ -153,7 +159,7 @@ def _analyze(args: argparse.Namespace) -> int:
 
     log = open_log(args.path)
     _warn(log.warnings)
-    result = analyze(log)
+    result = analyze(log, series=args.json)
     if args.json:
         print(json.dumps(result, indent=1))
     else:
@@ -167,6 +173,6 @@ def _plot(args: argparse.Namespace) -> int:
 
     log = open_log(args.path)
     _warn(log.warnings)
-    plot_run(log, args.out, tail_s=args.tail)
+    plot_run(log, args.out, tail_s=args.tail, at_s=args.at)
     print(f"wrote {args.out}")
     return 0

@@ -35,6 +35,9 @@ class ReplayOptions:
     """republish under this swarm name instead of the recorded one"""
     wait_s: float = 5.0
     """wait up to this long for a matching subscriber before the first message [s]"""
+    linger_s: float = 1.0
+    """keep the publishers open this long after the last message [s]: closing a Zenoh session
+    drops what it still has queued (measured: the tail of a fast burst is lost)"""
 
     def __post_init__(self) -> None:
         if self.rate is not None and not self.rate > 0:
@@ -107,6 +110,7 @@ def replay(log: McapLog, session, opts: ReplayOptions,
         if not opts.loop or first is None:
             break
     elapsed = time.monotonic() - began
+    stop.wait(opts.linger_s)
     for p in pubs.values():
         p.undeclare()
     return {"published": sum(sent.values()), "keys": len(sent), "loops": loops,

@@ -1,0 +1,140 @@
+"""`mosquito plot`: a recorded run in the paper's three views (matplotlib, Agg backend).
+
+- Fig. 8a: every body's position at the end of the run with the trajectory of the last
+  `tail_s` seconds (5 s in the paper), the protected point O and the perception ranges of the
+  pursuer;
+- Fig. 8b: the radial and tangential speed averaged over the guardians, |v_r| and |v_t| [m/s],
+  against |h_des| [m^2/s] over time (the tangential speed follows |h_des|);
+- Fig. 9: the distance from each pursuer to its target during pursuit [m], with rho_p (where
+  pursuit starts) and rho_a (capture radius r_cap, Definition 1) marked.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from agent.errors import LogError
+from logs.reader import McapLog
+from logs.series import RunSeries, load_series, pursuit_intervals
+
+
+def plot_run(log: McapLog, out: Path, tail_s: float = 5.0, at_s: float | None = None,
+             dpi: int = 110) -> Path:
+    """Write the three panels of `log` to the PNG `out` (panel (a) at time `at_s`, default the
+    end of the run); return its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = load_series(log)
+    if s.ticks.size == 0:
+        raise LogError(f"{log.path}: no pose cells to plot")
+    fig = plt.figure(figsize=(12, 6.2))
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.25), hspace=0.38, wspace=0.22)
+    trajectories(fig.add_subplot(grid[:, 0]), s, tail_s, at_s)
+    speeds(fig.add_subplot(grid[0, 1]), s)
+    pursuit_distance(fig.add_subplot(grid[1, 1]), s)
+    run = log.require_run()
+    name = s.scenario.name if s.scenario else "?"
+    fig.suptitle(f"{run.swarm}: {name}, seed {run.seed}, {s.guardians.size} guardians "
+                 f"({run.mode or 'unknown mode'})", fontsize=11)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        fig.savefig(out, dpi=dpi, bbox_inches="tight")
+    except OSError as exc:
+        raise LogError(f"cannot write {out}: {exc.strerror}") from None
+    finally:
+        plt.close(fig)
+    return out
+
+
+def trajectories(ax, s: RunSeries, tail_s: float, at_s: float | None = None) -> None:
+    """Fig. 8a: positions at time at_s (default: the last tick) with tails of tail_s seconds."""
+    k = s.ticks.size - 1
+    if at_s is not None:
+        k = min(k, max(0, int(np.searchsorted(s.t, at_s))))
+    lo = int(np.searchsorted(s.t, s.t[k] - tail_s))
+    cmap = _guardian_colours(s.guardians.size)
+    for n, j in enumerate(s.guardians):
+        ax.plot(s.pos[lo:k + 1, j, 0], s.pos[lo:k + 1, j, 1], "-", lw=1.0, color=cmap[n],
+                alpha=0.8)
+        ax.plot(*s.pos[k, j], "o", ms=5, color=cmap[n])
+        ax.annotate(str(int(s.ids[j])), s.pos[k, j], fontsize=7, xytext=(3, 3),
+                    textcoords="offset points")
+    j = s.intruder
+    if j is not None:
+        ax.plot(s.pos[lo:k + 1, j, 0], s.pos[lo:k + 1, j, 1], "--", lw=1.2, color="crimson")
+        ax.plot(*s.pos[k, j], "^", ms=7, color="crimson", label="intruder")
+    ax.plot(0, 0, "P", ms=9, color="forestgreen", label="O")
+    if s.scenario is not None:
+        p = s.scenario.perception
+        for r, style in ((p.rho_p, ":"), (p.rho_a, "--")):
+            ax.add_patch(_circle((0, 0), r, style))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"(a) positions at t = {s.t[k]:.1f} s, tails of the last {tail_s:g} s",
+                 fontsize=10)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def speeds(ax, s: RunSeries) -> None:
+    """Fig. 8b: mean |v_r| and |v_t| over the guardians, with |h_des| on a second axis."""
+    v_r, v_t = s.speeds()
+    with np.errstate(all="ignore"):
+        ax.plot(s.t, np.nanmean(np.abs(v_r), axis=1), lw=1.0, label="radial |v_r|")
+        ax.plot(s.t, np.nanmean(np.abs(v_t), axis=1), lw=1.0, label="tangential |v_t|")
+    ax.set_ylabel("speed [m/s]")
+    ax.set_title("(b) speeds averaged over the guardians, and |h_des|", fontsize=10)
+    ax.grid(alpha=0.3)
+    if np.isfinite(s.h_des).any():
+        tw = ax.twinx()
+        tw.plot(s.t, np.abs(s.h_des), color="black", lw=1.2, alpha=0.6, label="|h_des|")
+        tw.set_ylabel("|h_des| [m$^2$/s]")
+        tw.legend(loc="upper right", fontsize=8)
+    else:
+        ax.text(0.99, 0.95, "h_des: none (F_angular off)", transform=ax.transAxes, ha="right",
+                va="top", fontsize=8)
+    ax.legend(loc="upper left", fontsize=8)
+
+
+def pursuit_distance(ax, s: RunSeries) -> None:
+    """Fig. 9: distance from each pursuer to its target during pursuit, rho_p and rho_a."""
+    intervals = pursuit_intervals(s)
+    for iv in intervals:
+        g, tgt = s.column(iv["guardian"]), s.column(iv["target"])
+        if g is None or tgt is None:
+            continue
+        a, b = iv["start"], iv["end"]
+        ax.plot(s.t[a:b], s.distance(g, tgt)[a:b], lw=1.2,
+                label=f"guardian {iv['guardian']}")
+    if s.scenario is not None:
+        p = s.scenario.perception
+        ax.axhline(p.rho_p, ls=":", color="grey", label=r"$\rho_p$")
+        ax.axhline(p.rho_a, ls="--", color="grey", label=r"$\rho_a = r_{cap}$")
+    if not intervals:
+        ax.text(0.5, 0.5, "no pursuit in this run", transform=ax.transAxes, ha="center")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance to target [m]")
+    ax.set_title("(c) pursuit: distance to the target", fontsize=10)
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def _guardian_colours(n: int) -> list:
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab20" if n > 10 else "tab10"]
+    return [cmap(i % cmap.N) for i in range(n)]
+
+
+def _circle(center, r: float, style: str):
+    from matplotlib.patches import Circle
+
+    return Circle(center, r, fill=False, ls=style, color="forestgreen", alpha=0.6)

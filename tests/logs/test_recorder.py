@@ -1,0 +1,161 @@
+"""The recorder: every sample of several publisher processes, a channel per key, crash recovery."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from collections import Counter, defaultdict
+
+import msgpack
+import pytest
+from mcap.reader import NonSeekingReader, make_reader
+
+from agent import wire
+from logs import layout
+from logs.reader import open_log, recorder_summary
+from logs.recorder import Recorder, stamp_of
+from tests.logs.conftest import read_json_line
+from tests.support import wait_for
+
+
+def test_stamp_is_read_from_the_tail_and_malformed_payloads_have_none():
+    msg = wire.Clock(src="world", tick=3, t=0.06, cells=((0, 0),), stamp=1_234_567_890_123)
+    assert stamp_of(wire.encode(msg)) == 1_234_567_890_123
+    small = msgpack.packb({"v": 1, "stamp": 77, "x": 1})  # stamp not last, fits in a fixint
+    assert stamp_of(small) == 77
+    assert stamp_of(b"\xc1 not msgpack") is None
+    assert stamp_of(msgpack.packb([1, 2])) is None
+    assert stamp_of(msgpack.packb({"stamp": -5})) is None
+
+
+def test_in_process_recorder_keeps_bytes_order_and_counts_malformed(tmp_path, swarm):
+    keys = wire.Keys(swarm)
+    rec = Recorder(tmp_path / "a.mcap", swarm, {"seed": 7, "scenario": {"name": "x"}})
+    good = [wire.encode(wire.Clock(src="world", tick=k, t=k * 0.02, cells=(), stamp=10 + k))
+            for k in range(100)]
+    for k, data in enumerate(good):
+        rec.push(keys.clock(), data, 1000 + k)
+    rec.push(keys.status(0), b"\xc1 junk", 5000)
+    rec.push("elsewhere/key", b"", 6000)
+    summary = rec.close("test")
+    assert summary["received"] == summary["written"] == 102
+    assert summary["no_stamp"] == 2 and summary["foreign_keys"] == 1
+
+    log = open_log(tmp_path / "a.mcap")
+    assert log.finished and not log.warnings
+    msgs = list(log.messages())
+    assert [m.data for m in msgs[:100]] == good
+    assert [m.publish_time for m in msgs[:100]] == [10 + k for k in range(100)]
+    bad = msgs[100]
+    assert bad.data == b"\xc1 junk" and bad.publish_time == bad.log_time == 5000
+    assert log.run.seed == 7 and log.run.scenario == {"name": "x"} and log.run.swarm == swarm
+    assert recorder_summary(log)["written"] == 102
+    schemas = {c.topic: (c.schema_name, c.schema_encoding) for c in log.channels.values()}
+    assert schemas[keys.clock()] == ("mosquito.clock", "jsonschema")
+    assert schemas["elsewhere/key"] == (layout.UNKNOWN_SCHEMA, "")
+
+
+def _start_recorder(procs, hub, swarm, out, *extra):
+    rec = procs.start(["logs.recorder", "--swarm", swarm, "--out", str(out),
+                       "--connect", hub.endpoint, *extra])
+    hub.wait_alive(wire.Keys(swarm).alive("recorder", 0))
+    return rec
+
+
+@pytest.mark.slow
+def test_records_every_sample_of_several_publisher_processes(procs, hub, swarm, tmp_path):
+    out = tmp_path / "run.mcap"
+    meta = tmp_path / "meta.json"
+    meta.write_text(json.dumps({"seed": 3, "mode": "realtime", "agents": 3}))
+    hub.count(swarm)
+    rec = _start_recorder(procs, hub, swarm, out, "--metadata-json", str(meta))
+    pubs = [procs.start(["tests.logs.publisher", "--swarm", swarm, "--id", str(i), "--count",
+                         "400", "--bad", "2", "--hold", "--connect", hub.endpoint])
+            for i in range(3)]
+    reports = [read_json_line(p, "sent") for p in pubs]
+    total = sum(r["sent"] for r in reports)
+    wait_for(lambda: sum(hub.seen.values()) >= total, 60, "the router to route every sample")
+    os.killpg(rec.pid, signal.SIGINT)
+    line = read_json_line(rec, "received")
+    assert rec.wait(timeout=30) == 0
+    assert line["received"] == line["written"] == total
+    assert line["no_stamp"] == 3 * 2
+
+    with open(out, "rb") as f:  # the mcap library's own reader
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {c.topic for c in summary.channels.values()}
+        per_key = Counter(ch.topic for _, ch, _ in reader.iter_messages(log_time_order=False))
+        meta_records = {m.name: m.metadata for m in reader.iter_metadata()}
+    expected = Counter()
+    for r in reports:
+        expected.update(r["per_key"])
+    assert topics == set(expected)  # one channel per key expression
+    assert per_key == expected
+    assert summary.statistics.message_count == total
+    assert {c.message_encoding for c in summary.channels.values()} == {"msgpack"}
+    run = meta_records[layout.RUN_METADATA]
+    assert run["swarm"] == swarm and run["seed"] == "3" and run["mode"] == "realtime"
+    for k in ("package_version", "git_revision", "host", "start_time", "schema_version"):
+        assert run[k]
+    assert meta_records[layout.RECORDER_METADATA]["written"] == str(total)
+
+    ticks = defaultdict(list)  # per-key order: each publisher's ticks arrive in order
+    for m in open_log(out).messages():
+        if m.data.startswith(b"\xc1"):
+            continue
+        topic = m.topic.split("/")[2]
+        ticks[m.topic].append(wire.decode(topic, m.data).tick)
+        assert m.publish_time <= m.log_time + 1_000_000  # the sender's stamp, same host
+    assert all(t == sorted(t) and len(set(t)) == len(t) for t in ticks.values())
+
+
+@pytest.mark.slow
+def test_kill_9_leaves_a_file_readable_up_to_the_last_flush(procs, hub, swarm, tmp_path):
+    out = tmp_path / "killed.mcap"
+    hub.count(swarm)
+    rec = _start_recorder(procs, hub, swarm, out)
+    procs.start(["tests.logs.publisher", "--swarm", swarm, "--id", "0", "--forever",
+                 "--rate", "200", "--connect", hub.endpoint])
+    wait_for(lambda: sum(hub.seen.values()) > 1500, 60, "3 s of traffic")
+    seen_before = sum(hub.seen.values())
+    killed_ns = time.time_ns()
+    os.killpg(rec.pid, signal.SIGKILL)
+    rec.wait(timeout=10)
+
+    log = open_log(out)
+    assert log.recovered and not log.finished
+    assert any("not finished" in w for w in log.warnings)
+    assert log.run is not None and log.run.swarm == swarm  # metadata written first survives
+    assert recorder_summary(log) is None
+    n = log.message_count
+    assert 0 < n <= seen_before + 200
+    # at most about a second lost: the writer finishes a chunk every 0.5 s
+    assert (killed_ns - log.end_ns) / 1e9 < 1.5
+    ticks = defaultdict(list)
+    for m in log.messages():
+        ticks[m.topic].append(wire.decode(m.topic.split("/")[2], m.data).tick)
+    cmd = ticks[wire.Keys(swarm).cmd(0)]
+    assert cmd == list(range(len(cmd)))  # a gap-free prefix of what was sent
+
+    with open(out, "rb") as f:  # the mcap library reads the same prefix, then hits the tear
+        count = 0
+        with pytest.raises(Exception):  # noqa: B017 (EndOfFile or struct.error at the tear)
+            for _ in NonSeekingReader(f).iter_messages(log_time_order=False):
+                count += 1
+    assert count == n
+
+
+@pytest.mark.slow
+def test_sigterm_finishes_an_idle_recording(procs, hub, swarm, tmp_path):
+    out = tmp_path / "idle.mcap"
+    rec = _start_recorder(procs, hub, swarm, out)
+    os.killpg(rec.pid, signal.SIGTERM)
+    line = read_json_line(rec, "received")
+    assert rec.wait(timeout=30) == 0
+    assert line["received"] == line["written"] == 0
+    log = open_log(out)
+    assert log.finished and log.message_count == 0
+    assert recorder_summary(log)["stop_reason"] == "SIGTERM"
