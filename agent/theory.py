@@ -119,6 +119,21 @@ def gamma_prop1(alpha):
     return _out(np.where(np.isnan(_alpha(alpha)), np.nan, 1.0))
 
 
+def gamma_prop1_delay(u_max, rho_a, rho_p, delay):
+    """Prop. 1's boundary, eq. (1), for a guardian that reacts only after an actuation delay.
+
+    An extension, not in the paper: a guardian at rest that can accelerate (at most u_max) only
+    `delay` [s] after the pursuit starts loses a target flying through it if
+    v_T delay + v_T^2 / (2 u_max) > rho_a + rho_p, that is if Gamma < 1 + 2 u_max delay / v_T.
+    Returns that Gamma boundary; delay = 0 gives eq. (1)'s Gamma = 1. With the testbed of
+    Section IV (u_max = 6, rho_a = 0.6, rho_p = 0.4, 0.17 s) it is 1.787, the "Gamma > 1.78"
+    the experiments needed.
+    """
+    u, ra, rp, tau = (np.asarray(x, dtype=float) for x in (u_max, rho_a, rho_p, delay))
+    v_t = -u * tau + np.sqrt((u * tau) ** 2 + 2.0 * u * (ra + rp))  # eq. (1) with the delay
+    return _out(2.0 * u * (ra + rp) / v_t**2)  # eq. (2) at that speed
+
+
 def gamma_cor1(alpha, gain_ratio=1.0):
     """The boundary of Cor. 1, eq. (7): Gamma = 2 / (1 - alpha) (NaN outside alpha in (0, 1)).
 
@@ -329,6 +344,7 @@ __all__ = [
     "gamma_cor2",
     "gamma_of",
     "gamma_prop1",
+    "gamma_prop1_delay",
     "orbit_from_eps_omega",
     "potential_energy",
     "region",

@@ -27,22 +27,23 @@ from simulator.dynamics import initial_state, step
 U, RHO_A = 1.0, 1.0
 
 
-def pursue(r_tp0, v_tp0, c, b, *, dt, t_max, v_p0=None, settle=False):
+def pursue(r_tp0, v_tp0, c, b, *, dt, t_max, v_p0=None, settle=False, delay=0.0):
     """Run pursuit phases from t0 for a batch; per-element gains c, b broadcast to the batch.
 
     Returns (sup_dist, escaped, captured): the largest ||r_T/P|| sampled over the horizon,
     whether it exceeded rho_a, and (with `settle`) whether the proof's energy
     V = |r|^2 / 2 + |v|^2 / (2c) is below rho_a^2 / 2 at the end (inside rho_a V never grows,
     so that is capture for all later t); with `settle` the run stops once every element is
-    escaped or captured. Eq. (5) depends on c and b only through p = c r and q = b v, so
-    per-element gains are passed as pursuit_force(c r, b v, 1, 1, u_max), the same arithmetic.
+    escaped or captured (not with a `delay` [s] of actuation, where V may grow). Eq. (5)
+    depends on c and b only through p = c r and q = b v, so per-element gains are passed as
+    pursuit_force(c r, b v, 1, 1, u_max), the same arithmetic.
     """
     r_tp0 = np.asarray(r_tp0, float)
     shape = r_tp0.shape[:-1]
     c = np.broadcast_to(np.asarray(c, float), shape)[..., None]
     b = np.broadcast_to(np.asarray(b, float), shape)[..., None]
     v_p0 = np.zeros(r_tp0.shape) if v_p0 is None else np.asarray(v_p0, float)
-    veh = VehicleConfig(u_max=U)
+    veh = VehicleConfig(u_max=U, delay_s=delay)
     guard = initial_state(np.zeros(r_tp0.shape), v_p0, veh, dt)
     r_t, v_t = r_tp0.copy(), np.asarray(v_tp0, float) + v_p0
     sup = np.linalg.norm(r_tp0, axis=-1)
@@ -101,13 +102,18 @@ def test_prop1_a_guardian_at_rest_never_captures_below_gamma_one():
     assert escaped.all(), f"captured at Gamma < 1: {np.argwhere(~escaped)}"
 
 
-def _threshold(alpha, cf, b, lo=0.9, hi=3.0, rounds=3, dt=1e-3):
+def _threshold(alpha, cf, b, lo=0.9, hi=3.0, rounds=3, dt=1e-3, delay=0.0):
     """Empirical capture threshold in Gamma: (largest Gamma that escaped, smallest captured)."""
     rng = np.random.default_rng(102)
     for _ in range(rounds):
         gamma = np.linspace(lo, hi, 41)
         r0, v0 = through_the_guardian(alpha, gamma, rng)
-        _, escaped, captured = pursue(r0, v0, cf * U / RHO_A, b, dt=dt, t_max=30.0, settle=True)
+        if delay:  # no energy argument: the whole horizon decides
+            escaped = pursue(r0, v0, cf * U / RHO_A, b, dt=dt, t_max=15.0, delay=delay)[1]
+            captured = ~escaped
+        else:
+            _, escaped, captured = pursue(r0, v0, cf * U / RHO_A, b, dt=dt, t_max=30.0,
+                                          settle=True)
         assert np.all(escaped | captured), "undecided encounters: lengthen the horizon"
         assert np.all(np.diff(captured.astype(int)) >= 0), "capture is monotone in Gamma"
         i = int(np.argmax(captured))
@@ -126,6 +132,15 @@ def test_prop1_threshold_approaches_one_with_strong_gains(b):
 def test_prop1_threshold_is_higher_with_weak_damping():
     lo, hi = _threshold(0.5, 0.99, 0.3)
     assert 1.7 <= lo <= hi <= 1.9  # measured 1.819
+
+
+def test_prop1_with_the_testbeds_delay_needs_gamma_1_78():
+    # Section IV-C: 170 ms of latency; nondimensional delay 0.17 s * sqrt(u_max / rho_a)
+    alpha, tau = 0.4 / 0.6, 0.17 * np.sqrt(6.0 / 0.6)
+    g_d = theory.gamma_prop1_delay(U, RHO_A, alpha * RHO_A, tau)
+    assert g_d == pytest.approx(1.787, abs=1e-3)
+    lo, hi = _threshold(alpha, 0.99, 3.0, lo=1.0, hi=3.0, dt=tau / 100, delay=tau)
+    assert g_d * (1 - 1e-3) <= lo <= hi <= g_d * 1.01
 
 
 # ---- Prop. 2 -----------------------------------------------------------------------------------

@@ -87,6 +87,16 @@ def test_capture_speed_bound_reaches_v0_only_at_the_limit_of_eq3(u, rho_a, frac,
 # ---- thresholds and regions (Fig. 3) -----------------------------------------------------------
 
 
+def test_prop1_with_a_delay_reproduces_the_testbeds_requirement():
+    # Section IV-C: with about 170 ms of latency "we required Gamma > 1.78 (v_T < 2.6 m/s)"
+    g = theory.gamma_prop1_delay(6.0, 0.6, 0.4, 0.17)
+    assert g == pytest.approx(1.787, abs=1e-3)
+    assert theory.v_t_of(g, 6.0, 0.6, 0.4) == pytest.approx(2.59, abs=5e-3)
+    assert theory.gamma_prop1_delay(6.0, 0.6, 0.4, 0.0) == pytest.approx(1.0, rel=1e-15)
+    v_t = theory.v_t_of(g, 6.0, 0.6, 0.4)  # the boundary: escape distance equals rho_a + rho_p
+    assert v_t * 0.17 + v_t**2 / 12.0 == pytest.approx(1.0, rel=1e-12)
+
+
 def test_known_thresholds_at_alpha_one_half():
     t = theory.thresholds(0.5)
     assert t["prop1"] == 1.0
@@ -296,6 +306,7 @@ THEORY_EQUATIONS = {
     "v0_physical": "eq. (6)",
     "capture_speed_bound": "Prop. 2",
     "gamma_prop1": "eq. (1)",
+    "gamma_prop1_delay": "eq. (1)",
     "gamma_cor1": "eq. (7)",
     "gamma_cor2": "eq. (8)",
     "cor2_lhs": "eq. (8)",
@@ -312,7 +323,8 @@ THEORY_EQUATIONS = {
 #: functions whose computing line must carry the equation as a comment
 COMMENTED = {"alpha_of": "eq. (2)", "gamma_of": "eq. (2)", "v_t_of": "eq. (2)",
              "v0_over_vt": "eq. (6)", "v0_of": "eq. (6)", "v0_physical": "eq. (6)",
-             "gamma_cor1": "eq. (7)", "gamma_cor2": "eq. (8)", "cor2_lhs": "eq. (8)",
+             "gamma_prop1_delay": "eq. (1)", "gamma_cor1": "eq. (7)",
+             "gamma_cor2": "eq. (8)", "cor2_lhs": "eq. (8)",
              "region_code": "eq. (8)", "energy": "eq. (10)", "baseline_energy": "eq. (11)",
              "circular_speed": "eq. (12)", "eps_omega_from_orbit": "eq. (12)",
              "orbit_from_eps_omega": "eq. (11)", "potential_energy": "Remark 1"}
