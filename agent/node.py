@@ -47,6 +47,22 @@ from agent.live import LiveParams
 from agent.perception import Phase
 
 READY, PARAM, END, STOP = range(4)
+
+#: every counter a status carries (always present), besides dropped_<reason|topic> and param_seq
+COUNTERS = (
+    "received",  # pose samples delivered by the cell subscriptions
+    "clocks",  # clock messages received
+    "out_of_range_samples",  # pose samples from a cell outside the 3 x 3 block: must stay 0
+    "stale_samples", "stale_clocks",  # of a tick already acted on (dropped)
+    "hidden_identities",  # sum over ticks of bodies perceived whose identity (A2) was withheld
+    "resubscribes",  # border crossings that re-declared the cell subscriptions
+    "cells_fetched",  # cells fetched from the pose source after a jump (or to find itself)
+    "cells_late",  # subscribed cells fetched because they had not arrived late_after_s after
+    "fetch_failed", "own_pose_missing", "ticks_dropped",  # faults: inputs that never came
+    "published", "ticks", "ticks_skipped",  # commands out; ticks acted on; older ticks skipped
+    "params_applied", "params_rejected",  # live parameters
+    "dropped",  # samples dropped as malformed, from a future schema or inconsistent
+)
 BLOCK = zenoh.CongestionControl.BLOCK
 
 
@@ -291,8 +307,7 @@ class AgentNode:
             self.publish_status()
 
     def counters(self) -> dict[str, int]:
-        out = {k: 0 for k in ("received", "out_of_range_samples", "hidden_identities",
-                              "resubscribes", "cells_fetched", "published")}
+        out = dict.fromkeys(COUNTERS, 0)
         with self.lock:
             out.update(self.rx)
             out.update(self.drops.counts)

@@ -44,6 +44,10 @@ from agent import __version__, wire
 from agent.config import Scenario, load_scenario
 from agent.errors import RunError
 
+#: the counters of each agent's final status repeated per agent in the summary
+PER_AGENT = ("ticks", "published", "dropped", "out_of_range_samples", "cells_fetched",
+             "resubscribes", "hidden_identities")
+
 GRACE_S = 5.0
 """how long a child may take to exit after SIGINT before its group is killed [s]"""
 
@@ -383,7 +387,8 @@ class Launcher:
             "dropped_by": {"world": int(world.get("samples_dropped", 0)),
                            "agents": agents_dropped},
             "agent_totals": totals,
-            "agents_reporting": sorted(counters),
+            "per_agent": {str(i): {k: int(c.get(k, 0)) for k in PER_AGENT}
+                          for i, c in sorted(counters.items())},
             "startup_s": startup_s,
             "interrupted": bool(world.get("interrupted")),
         })
@@ -487,3 +492,10 @@ def format_summary(s: dict[str, Any]) -> str:
     if s.get("interrupted"):
         lines.append("interrupted")
     return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`mosquito run ARGS...` as a function (tests and the README call it)."""
+    from agent.cli import main as cli_main
+
+    return cli_main(["run", *(sys.argv[1:] if argv is None else argv)])

@@ -69,9 +69,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_agent)
 
 
+def _interrupt(*_args) -> None:
+    raise KeyboardInterrupt  # SIGTERM tears down like Ctrl-C
+
+
 def _run(args: argparse.Namespace) -> int:
+    import signal
+
     from simulator.launcher import RunOptions, format_summary, run
 
+    signal.signal(signal.SIGTERM, _interrupt)
     opts = RunOptions(scenario=args.scenario, agents=args.agents, seed=args.seed,
                       duration=args.duration, realtime=args.realtime, record=args.record,
                       swarm=args.swarm, port=args.port, connect=args.connect,
