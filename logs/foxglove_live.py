@@ -133,6 +133,8 @@ class Conflater:
 
     trail_step_s: float
     _next_trail: dict[str, float] = field(default_factory=dict)
+    _open: set[tuple[str, int]] = field(default_factory=set)
+    """ticks kept in an earlier batch: their late cells and clock are kept too"""
     skipped: int = 0
 
     def select(self, batch: list[tuple[str, str, bytes, int]]
@@ -164,6 +166,8 @@ class Conflater:
                 keep.add((src, tick))
                 self._next_trail[src] = t + self.trail_step_s
         keep.update(newest.items())
+        keep |= self._open & set(times)
+        self._open = {g for g in self._open | keep if g[1] > newest.get(g[0], g[1]) - 50}
         keep_n = set(last_of_key.values())
         out = []
         for n, item in enumerate(batch):
@@ -258,7 +262,10 @@ class Viewer:
             for item in self.assembler.feed(t_ns, msg):
                 if isinstance(item, Frame):
                     self.renderer.observe(item)
-                    self._latest = item
+                    # show complete frames; an incomplete one (cells lost in the ring) only
+                    # when nothing better came since the last render
+                    if item.complete or self._latest is None or not self._latest.complete:
+                        self._latest = item
                     self.stats.frames += 1
                     got = True
                 else:

@@ -158,3 +158,47 @@ def entity(scene, ident: str):
 
 def meta_of(ent) -> dict[str, str]:
     return {kv.key: kv.value for kv in ent.metadata}
+
+
+# ---- real multi-process runs -----------------------------------------------------------------
+
+
+def wait_token(session, key: str, timeout: float, what: str, proc=None) -> None:
+    """Block until a liveliness token matching `key` is up (AssertionError after timeout)."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"{what} exited with {proc.returncode}: "
+                                 f"{proc.stderr.read().decode() if proc.stderr else ''}")
+        if any(r.ok is not None for r in session.liveliness().get(key, timeout=0.5)):
+            return
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def start_swarm(procs, router, ep: str, swarm: str, out: Path, scenario: str = "static",
+                n: int = 4, seed: int = 1, duration: float = 8.0, before_world=None):
+    """Start a recorded lockstep run as real processes: recorder, N agents, then the world.
+
+    `before_world()` runs once the recorder is up (start a viewer there). Returns the world's
+    Popen; its last stdout line is the run summary (JSON)."""
+    import json
+
+    from agent.config import load_scenario
+
+    keys = wire.Keys(swarm)
+    sc = load_scenario(scenario, {"swarm.n": n, "timing.duration_s": duration})
+    meta = out.with_suffix(".json")
+    meta.write_text(json.dumps({"scenario": sc.to_dict(), "seed": seed, "mode": "lockstep"}))
+    rec = procs.start(["logs.recorder", "--swarm", swarm, "--out", str(out), "--connect", ep,
+                       "--metadata-json", str(meta)])
+    wait_token(router, keys.alive("recorder", 0), 30, "the recorder", rec)
+    if before_world is not None:
+        before_world()
+    for i in range(n):
+        procs.start(["agent", "--id", str(i), "--swarm", swarm, "--config", scenario,
+                     "--connect", ep], stderr=None, stdout=None)
+    world = procs.start(["simulator", "--swarm", swarm, "--config", scenario, "--agents", str(n),
+                         "--seed", str(seed), "--duration", str(duration), "--connect", ep])
+    return world, rec
