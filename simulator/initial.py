@@ -15,7 +15,12 @@ Modelling choices the paper leaves open (see docs/modelling.md):
   offset by `miss_distance`, passing the aim point at a time uniform in `arrival_window_s`.
 
 Every draw comes from the `numpy.random.Generator` passed in, in a fixed order, so a seed fixes
-the run. `shape` adds leading batch axes (trials) for the Monte Carlo engine.
+the run. Per seed the order is: guardians (orbit: phase, orientation, spin coin; random formation:
+radius, angle; static: nothing), then the intruder (heading, then arrival time, each only where
+the scenario leaves it open). Every variate is a uniform number in [0, 1) that `place_*` maps
+onto the scenario, so the variates of a seed do not depend on the orbit: the Monte Carlo engine
+draws them once per seed (`draw_guardians`, `draw_intruder`) and places them on many orbits at
+once. `shape` adds leading batch axes (trials).
 """
 
 from __future__ import annotations
@@ -26,10 +31,12 @@ from functools import lru_cache
 import numpy as np
 
 from agent.config import Aim, Formation, Scenario, Spin
-from agent.control import central_force
 
 #: body id of the intruder (guardians are 0..N-1)
 INTRUDER_ID = 1000
+
+#: samples per pericentre-to-pericentre period in `orbit_table` (phase resolution)
+ORBIT_SAMPLES = 2000
 
 
 def orbit_parameters(scenario: Scenario) -> tuple[float, float]:
@@ -39,46 +46,63 @@ def orbit_parameters(scenario: Scenario) -> tuple[float, float]:
         return w.r_min, w.v_max
     from agent import theory  # (eps, omega) -> (R_min, v_max), Remark 2
 
-    p, g = scenario.perception, scenario.gains
-    u_c = g.u_center if g.u_center is not None else scenario.vehicle.u_max
-    return theory.orbit_from_eps_omega(w.eps, w.omega, v_t=scenario.v_t, u_max=u_c,
-                                       rho_p=p.rho_p, rho_a=p.rho_a)
+    p = scenario.perception
+    return theory.orbit_from_eps_omega(w.eps, w.omega, v_t=scenario.v_t,
+                                       u_max=center_saturation(scenario), rho_p=p.rho_p,
+                                       rho_a=p.rho_a)
 
 
 def center_saturation(scenario: Scenario) -> float:
+    """The saturation of F_center in eq. (9) [m/s^2] (u_center, else the vehicle's u_max)."""
     g = scenario.gains
     return g.u_center if g.u_center is not None else scenario.vehicle.u_max
 
 
-@lru_cache(maxsize=256)
+def _force(x: float, y: float, k: float, u: float) -> tuple[float, float]:
+    """eq. (9) for one point in plain floats (same formula as `agent.control.central_force`)."""
+    r = math.hypot(x, y)
+    if k * r <= u:
+        return -k * x, -k * y
+    return -u * x / r, -u * y / r
+
+
+@lru_cache(maxsize=1024)
 def orbit_table(r_min: float, v_max: float, u_c: float, k_center: float
                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Positions and velocities at uniform times over one radial period of the orbit that
-    starts at (r_min, 0) with velocity (0, v_max) under eq. (9): (K, 2) and (K, 2)."""
+    """Positions [m] and velocities [m/s] at uniform times over one radial period of the orbit
+    that starts at (r_min, 0) with velocity (0, v_max) under eq. (9): (K, 2) and (K, 2).
+
+    Velocity Verlet (symplectic, energy error O(h^2)) with ORBIT_SAMPLES steps per estimated
+    period; the table ends at the next pericentre (for a radial orbit, R_min = 0, that is half
+    an oscillation; orientation is uniform, so half is enough). A circular orbit,
+    R_min = v_max^2 / u_c, is one point: every phase of it is a rotation.
+    """
     circular = r_min >= v_max * v_max / u_c * (1 - 1e-9) and r_min > 0
     if circular or v_max == 0:
         return np.array([[r_min, 0.0]]), np.array([[0.0, v_max]])
     # radial period bound: out to apocentre and back at deceleration >= u_c near the ends
     t_est = 4.0 * v_max / u_c + 2.0 * math.pi * max(r_min, 1e-6) / max(v_max, 1e-9)
-    steps = 4000
-    h = t_est / steps
-    r = np.array([r_min, 0.0])
-    v = np.array([0.0, v_max])
-    pos, vel = [r.copy()], [v.copy()]
+    h = t_est / ORBIT_SAMPLES
+    x, y, vx, vy = r_min, 0.0, 0.0, v_max
+    ax, ay = _force(x, y, k_center, u_c)
+    pos, vel = [(x, y)], [(vx, vy)]
     dist_prev, falling = r_min, False
-    for _ in range(4 * steps):
-        a = central_force(r, k_center, u_c)
-        v_half = v + 0.5 * h * a
-        r = r + h * v_half
-        v = v_half + 0.5 * h * central_force(r, k_center, u_c)
-        dist = float(np.hypot(*r))
+    for _ in range(4 * ORBIT_SAMPLES):
+        vx += 0.5 * h * ax
+        vy += 0.5 * h * ay
+        x += h * vx
+        y += h * vy
+        ax, ay = _force(x, y, k_center, u_c)
+        vx += 0.5 * h * ax
+        vy += 0.5 * h * ay
+        dist = math.hypot(x, y)
         if dist < dist_prev:
             falling = True
         elif falling and dist > dist_prev:  # passed the next pericentre
             break
         dist_prev = dist
-        pos.append(r.copy())
-        vel.append(v.copy())
+        pos.append((x, y))
+        vel.append((vx, vy))
     return np.array(pos), np.array(vel)
 
 
@@ -87,46 +111,84 @@ def _rotate(x: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return np.stack([c * x[..., 0] - s * x[..., 1], s * x[..., 0] + c * x[..., 1]], axis=-1)
 
 
-def initial_guardians(scenario: Scenario, rng: np.random.Generator, shape: tuple[int, ...] = ()
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Guardians' positions and velocities at t = 0: (*shape, N, 2) each."""
+def draw_guardians(scenario: Scenario, rng: np.random.Generator, shape: tuple[int, ...] = ()
+                   ) -> dict[str, np.ndarray]:
+    """The guardians' uniform variates in [0, 1), (*shape, N) each, in the seed's draw order."""
     w = scenario.swarm
-    n = w.n
-    full = (*shape, n)
+    full = (*shape, w.n)
     if w.formation is Formation.STATIC:
-        ang = 2.0 * math.pi * np.arange(n) / n
+        return {}
+    if w.formation is Formation.RANDOM:
+        return {"radius": rng.random(full), "angle": rng.random(full)}
+    draws = {"phase": rng.random(full), "theta": rng.random(full)}
+    if w.spin is Spin.RANDOM:
+        draws["spin"] = rng.random(full)
+    return draws
+
+
+def place_guardians(scenario: Scenario, draws: dict[str, np.ndarray],
+                    shape: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Positions [m] and velocities [m/s] at t = 0 from the variates: (*shape, N, 2) each."""
+    w = scenario.swarm
+    if w.formation is Formation.STATIC:
+        ang = 2.0 * math.pi * np.arange(w.n) / w.n
         ring = w.ring_radius * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+        full = (*shape, w.n)
         return np.broadcast_to(ring, (*full, 2)).copy(), np.zeros((*full, 2))
     if w.formation is Formation.RANDOM:
-        rad = w.ring_radius * np.sqrt(rng.random(full))
-        ang = 2.0 * math.pi * rng.random(full)
-        return np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=-1), np.zeros((*full, 2))
+        rad = w.ring_radius * np.sqrt(draws["radius"])
+        ang = 2.0 * math.pi * draws["angle"]
+        pos = np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=-1)
+        return pos, np.zeros_like(pos)
     r_min, v_max = orbit_parameters(scenario)
     pos_t, vel_t = orbit_table(float(r_min), float(v_max), center_saturation(scenario),
                                scenario.gains.k_center)
-    k = rng.integers(0, len(pos_t), size=full)
-    theta = 2.0 * math.pi * rng.random(full)
+    k = np.minimum((draws["phase"] * len(pos_t)).astype(np.int64), len(pos_t) - 1)
+    theta = 2.0 * math.pi * draws["theta"]
     if w.spin is Spin.RANDOM:
-        sign = np.where(rng.random(full) < 0.5, -1.0, 1.0)
+        sign = np.where(draws["spin"] < 0.5, -1.0, 1.0)
     else:
-        sign = np.full(full, 1.0 if w.spin is Spin.CCW else -1.0)
-    mirror = np.stack([np.ones(full), sign], axis=-1)  # reflect y: clockwise orbits
+        sign = np.full(theta.shape, 1.0 if w.spin is Spin.CCW else -1.0)
+    mirror = np.stack([np.ones(theta.shape), sign], axis=-1)  # reflect y: clockwise orbits
     pos = _rotate(pos_t[k] * mirror, theta)
     vel = _rotate(vel_t[k] * mirror, theta)
     return pos, vel
 
 
-def intruder_line(scenario: Scenario, rng: np.random.Generator, guardians_pos0: np.ndarray,
-                  shape: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
-    """The intruder's position at t = 0 and its constant velocity: (*shape, 2) each."""
+def initial_guardians(scenario: Scenario, rng: np.random.Generator, shape: tuple[int, ...] = ()
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Guardians' positions and velocities at t = 0: (*shape, N, 2) each."""
+    return place_guardians(scenario, draw_guardians(scenario, rng, shape), shape)
+
+
+def draw_intruder(scenario: Scenario, rng: np.random.Generator, shape: tuple[int, ...] = ()
+                  ) -> dict[str, np.ndarray]:
+    """The intruder's uniform variates in [0, 1), (*shape,) each, in the seed's draw order."""
     i = scenario.intruder
+    draws = {}
     if i.heading_deg is None:
-        heading = 2.0 * math.pi * rng.random(shape)
+        draws["heading"] = rng.random(shape)
+    if i.arrival_s is None:
+        draws["arrival"] = rng.random(shape)
+    return draws
+
+
+def place_intruder(scenario: Scenario, draws: dict[str, np.ndarray],
+                   guardians_pos0: np.ndarray, shape: tuple[int, ...] = ()
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The intruder's position [m] at t = 0 and constant velocity [m/s]: (*shape, 2) each.
+
+    It passes the aim point (O, or guardian `aim_guardian`'s initial position), offset by
+    `miss_distance` to the left of its heading, at the arrival time.
+    """
+    i = scenario.intruder
+    if "heading" in draws:
+        heading = 2.0 * math.pi * draws["heading"]
     else:
         heading = np.full(shape, math.radians(i.heading_deg))
-    if i.arrival_s is None:
+    if "arrival" in draws:
         lo, hi = i.arrival_window_s
-        arrival = lo + (hi - lo) * rng.random(shape)
+        arrival = lo + (hi - lo) * draws["arrival"]
     else:
         arrival = np.full(shape, i.arrival_s)
     unit = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
@@ -138,3 +200,9 @@ def intruder_line(scenario: Scenario, rng: np.random.Generator, guardians_pos0: 
     v = scenario.v_t * unit
     r0 = aim + i.miss_distance * normal - v * arrival[..., None]
     return r0, v
+
+
+def intruder_line(scenario: Scenario, rng: np.random.Generator, guardians_pos0: np.ndarray,
+                  shape: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """The intruder's position at t = 0 and its constant velocity: (*shape, 2) each."""
+    return place_intruder(scenario, draw_intruder(scenario, rng, shape), guardians_pos0, shape)
