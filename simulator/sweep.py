@@ -1,0 +1,246 @@
+"""Running many Monte Carlo cells: on this machine's cores or on a Dask cluster.
+
+A sweep is a list of cells; a cell is a scenario (dotted-key overrides of a base scenario) and
+a number of trials. Trial k of every cell uses the seed s_k = seed + k (`batch.trial_seeds`), so
+cell c's trial k is exactly ``mosquito run --seed s_k`` of cell c's scenario, and neighbouring
+cells see the same intruder headings and guardian phases (common random numbers: the map is
+smoother than independent draws would make it). A cell's result depends on nothing but its
+scenario and its seeds, so it is the same for any number of workers, any chunking and any
+cluster.
+
+Work is cut into tasks of about `TASK_TRIALS` trials (a big cell is split across tasks, small
+cells with the same physics share one batch) and run in a `ProcessPoolExecutor` (all cores by
+default), in-process for one worker, or with ``dask=ADDRESS`` on a `distributed.Client`. A tqdm
+progress bar on stderr counts trials.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import os
+import sys
+from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agent.config import Scenario, validate, with_overrides
+from simulator.batch import Draws, Outcome, Trials, draw, place, simulate, trial_seeds
+from simulator.stats import clopper_pearson
+
+#: trials per task: big enough for numpy to be efficient, small enough to balance and report
+TASK_TRIALS = 1000
+
+#: keys that only change a trial's initial conditions, not the physics `simulate` integrates
+_INITIAL_ONLY = {"swarm": ("r_min", "v_max", "eps", "omega", "ring_radius", "spin")}
+
+
+@dataclass(frozen=True)
+class CellResult:
+    """Monte Carlo estimate of one cell."""
+
+    k: int
+    """trials captured"""
+    n: int
+    """trials run"""
+    encounters: int
+    """trials in which some guardian started a pursuit (a close encounter, within rho_p)"""
+    mean_t_capture: float
+    """mean capture time over captured trials [s] (NaN if none)"""
+
+    @property
+    def p(self) -> float:
+        return self.k / self.n if self.n else float("nan")
+
+    def ci(self, confidence: float = 0.95) -> tuple[float, float]:
+        return clopper_pearson(self.k, self.n, confidence)
+
+    def to_dict(self) -> dict[str, Any]:
+        lo, hi = self.ci()
+        t = None if np.isnan(self.mean_t_capture) else round(float(self.mean_t_capture), 4)
+        return {"k": self.k, "n": self.n, "p": self.p, "ci95": [lo, hi],
+                "encounters": self.encounters, "mean_t_capture_s": t}
+
+
+def physics_key(sc: Scenario) -> Scenario:
+    """What `simulate` integrates: the scenario without the values that only set up trials."""
+    swarm = dataclasses.replace(sc.swarm, **{k: None for k in ("r_min", "v_max", "eps", "omega")},
+                                ring_radius=1.0, spin=type(sc.swarm.spin).RANDOM)
+    return dataclasses.replace(sc, name="", seed=0, swarm=swarm,
+                               intruder=type(sc.intruder)(v_t=1.0))
+
+
+def _like(current: Any, hint: str, value: Any) -> Any:
+    if value is None:
+        return None
+    if isinstance(current, enum.Enum):
+        return type(current)(value)
+    if isinstance(current, tuple) or isinstance(value, list):
+        return tuple(float(x) for x in value)
+    if "float" in hint and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def apply_overrides(base: Scenario, overrides: Mapping[str, Any]) -> Scenario:
+    """`agent.config.with_overrides` through `dataclasses.replace`, validated by
+    `agent.config.validate`: the same scenario, about 50 times faster (sweeps build thousands).
+    Anything unusual (an unknown key, a value of the wrong kind) takes the slow path, which
+    raises the proper ConfigError."""
+    sections: dict[str, dict[str, Any]] = {}
+    for key, value in overrides.items():
+        section, _, name = key.partition(".")
+        sections.setdefault(section, {})[name] = value
+    try:
+        changes = {}
+        for section, values in sections.items():
+            part = getattr(base, section)
+            hints = {f.name: str(f.type) for f in dataclasses.fields(part)}
+            if not dataclasses.is_dataclass(part) or set(values) - set(hints):
+                raise KeyError(section)
+            changes[section] = dataclasses.replace(part, **{
+                k: _like(getattr(part, k), hints[k], v) for k, v in values.items()})
+        sc = dataclasses.replace(base, **changes)
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return with_overrides(base, overrides)
+    validate(sc)
+    return sc
+
+
+def cell_scenarios(base: Scenario, cells: Sequence[Mapping[str, Any]]) -> list[Scenario]:
+    """Each cell's validated scenario (ConfigError names the cell's bad value)."""
+    return [apply_overrides(base, ov) for ov in cells]
+
+
+def plan(scenarios: Sequence[Scenario], trials: int, seed: int,
+         task_trials: int = TASK_TRIALS, one_pursuit: bool = False) -> list[dict[str, Any]]:
+    """Cut the cells into tasks of about `task_trials` trials; each task shares one physics."""
+    units_by_key: dict[Scenario, list[dict[str, Any]]] = {}
+    for c, sc in enumerate(scenarios):
+        for start in range(0, trials, task_trials):
+            unit = {"cell": c, "scenario": sc, "start": start,
+                    "count": min(task_trials, trials - start)}
+            units_by_key.setdefault(physics_key(sc), []).append(unit)
+    tasks = []
+    for units in units_by_key.values():
+        batch: list[dict[str, Any]] = []
+        size = 0
+        for unit in units:
+            if batch and size + unit["count"] > task_trials:
+                tasks.append({"seed": seed, "one_pursuit": one_pursuit, "units": batch})
+                batch, size = [], 0
+            batch.append(unit)
+            size += unit["count"]
+        if batch:
+            tasks.append({"seed": seed, "one_pursuit": one_pursuit, "units": batch})
+    return tasks
+
+
+_DRAWS: dict[tuple, Draws] = {}
+
+
+def _draws(sc: Scenario, seed: int, start: int, count: int) -> Draws:
+    """The variates of seeds seed+start .. (they depend on the formation kind only); cached."""
+    w, i = sc.swarm, sc.intruder
+    key = (w.n, w.formation, w.spin, i.heading_deg is None, i.arrival_s is None, seed, start,
+           count)
+    if key not in _DRAWS:
+        if len(_DRAWS) > 64:
+            _DRAWS.clear()
+        _DRAWS[key] = draw(sc, trial_seeds(seed, count, start))
+    return _DRAWS[key]
+
+
+def run_task(task: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Run one task (picklable in and out): one `simulate` over all its units' trials."""
+    parts, scenarios = [], []
+    for unit in task["units"]:
+        sc = unit["scenario"]
+        scenarios.append(sc)
+        parts.append(place(sc, _draws(sc, task["seed"], unit["start"], unit["count"])))
+    out = simulate(scenarios[0], Trials.concat(parts), one_pursuit=task.get("one_pursuit", False))
+    results, at = [], 0
+    for unit in task["units"]:
+        sl = slice(at, at + unit["count"])
+        at += unit["count"]
+        cap = out.captured[sl]
+        results.append({"cell": unit["cell"], "k": int(cap.sum()), "n": int(cap.size),
+                        "encounters": int(np.isfinite(out.t_encounter[sl]).sum()),
+                        "sum_t_capture": float(np.nansum(out.t_capture[sl]))})
+    return results
+
+
+def _progress(total: int, desc: str, enabled: bool | None):
+    from tqdm import tqdm
+
+    enabled = sys.stderr.isatty() if enabled is None else enabled
+    return tqdm(total=total, desc=desc, unit="trial", file=sys.stderr, disable=not enabled,
+                dynamic_ncols=True, smoothing=0.1)
+
+
+def _execute(tasks: list[dict[str, Any]], workers: int | None, dask: str | None,
+             bar) -> Iterable[list[dict[str, Any]]]:
+    """Yield each task's result as it completes."""
+    size = {id(t): sum(u["count"] for u in t["units"]) for t in tasks}
+    if dask:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+
+        with Client(dask, timeout="30s") as client:
+            futures = client.map(run_task, tasks, pure=False)
+            for fut in dask_completed(futures):
+                res = fut.result()
+                bar.update(sum(r["n"] for r in res))
+                yield res
+        return
+    workers = workers or os.cpu_count() or 1
+    if workers == 1 or len(tasks) == 1:
+        for t in tasks:
+            res = run_task(t)
+            bar.update(size[id(t)])
+            yield res
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(run_task, t) for t in tasks]
+        for fut in as_completed(futures):
+            res = fut.result()
+            bar.update(sum(r["n"] for r in res))
+            yield res
+
+
+def run_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *, trials: int, seed: int,
+              workers: int | None = None, dask: str | None = None,
+              progress: bool | None = None, desc: str = "sweep",
+              one_pursuit: bool = False, task_trials: int = TASK_TRIALS) -> list[CellResult]:
+    """Estimate P_capture in every cell with `trials` trials each (seeds seed .. seed+trials-1).
+
+    workers: processes on this machine (None: all cores; 1: in this process). dask: the address
+    of a Dask scheduler to run the tasks on instead. progress: tqdm bar on stderr (None: only if
+    stderr is a terminal). one_pursuit: see `batch.simulate`. task_trials: trials per task.
+    """
+    scenarios = cell_scenarios(base, cells)
+    tasks = plan(scenarios, trials, seed, task_trials, one_pursuit=one_pursuit)
+    k = np.zeros(len(cells), dtype=np.int64)
+    n = np.zeros(len(cells), dtype=np.int64)
+    enc = np.zeros(len(cells), dtype=np.int64)
+    tsum = np.zeros(len(cells))
+    with _progress(len(cells) * trials, desc, progress) as bar:
+        for res in _execute(tasks, workers, dask, bar):
+            for r in res:
+                c = r["cell"]
+                k[c] += r["k"]
+                n[c] += r["n"]
+                enc[c] += r["encounters"]
+                tsum[c] += r["sum_t_capture"]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_t = np.where(k > 0, tsum / np.maximum(k, 1), np.nan)
+    return [CellResult(int(k[c]), int(n[c]), int(enc[c]), float(mean_t[c]))
+            for c in range(len(cells))]
+
+
+def run_outcomes(scenario: Scenario, trials: int, seed: int) -> Outcome:
+    """Every trial's outcome of one scenario, in this process (for the tests and the report)."""
+    return simulate(scenario, place(scenario, draw(scenario, trial_seeds(seed, trials))))
