@@ -215,19 +215,6 @@ TESTBED_H_DES = (None, 0.05, 0.1, 0.2, 0.4, 0.8)
 TESTBED_B = 5.0
 
 
-def latency_threshold(latency, *, u_max: float, rho_a: float, rho_p: float):
-    """Prop. 1's easiest case with a pure delay tau before full acceleration u_max.
-
-    The separation peaks when the speeds match: v_T tau + v_T^2 / (2 u_max) - rho_p; capture
-    needs it <= rho_a, so v_T <= -u tau + sqrt(u^2 tau^2 + 2 u (rho_a + rho_p)) and
-    Gamma >= 2 u (rho_a + rho_p) / v_T^2 (eq. 2). tau = 0 gives Prop. 1's Gamma = 1.
-    """
-    tau = np.asarray(latency, dtype=float)
-    s = rho_a + rho_p
-    v = -u_max * tau + np.sqrt((u_max * tau) ** 2 + 2.0 * u_max * s)
-    return 2.0 * u_max * s / v**2
-
-
 def static_case(latency: float, gamma: float) -> dict[str, Any]:
     """Prop. 1's easiest case: one guardian at rest, the intruder's line through it."""
     return {"vehicle.delay_s": latency, "swarm.n": 1, "swarm.formation": "static",
@@ -300,7 +287,7 @@ def testbed(*, latency: float = 0.17, latencies: Sequence[float] = TESTBED_LATEN
         thresholds.append(threshold(gammas, caps))
         static_at.append(float(caps[near]))
     p = base.perception
-    ideal = latency_threshold(lats, u_max=base.vehicle.u_max, rho_a=p.rho_a, rho_p=p.rho_p)
+    ideal = np.atleast_1d(theory.gamma_prop1_delay(base.vehicle.u_max, p.rho_a, p.rho_p, lats))
     v_t = with_overrides(base, {"intruder.gamma": swarm_gamma, "intruder.v_t": None}).v_t
     main_stats = _swarm_stats(main)
     return {

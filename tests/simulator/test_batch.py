@@ -109,5 +109,5 @@ def test_capture_probability_rises_with_gamma_at_a_fixed_orbit():
     for gamma in (0.3, 0.6, 0.9):
         out = batch.run_batch(with_overrides(base, {"intruder.gamma": gamma}), seeds)
         ps.append((gamma, out.k, out.n, *clopper_pearson(out.k, out.n)))
-    for (g1, k1, n1, _, hi1), (g2, k2, n2, lo2, _) in zip(ps, ps[1:]):
+    for (g1, k1, n1, _, hi1), (g2, k2, n2, lo2, _) in zip(ps, ps[1:], strict=False):
         assert hi1 < lo2, f"Gamma {g1}: {k1}/{n1}, Gamma {g2}: {k2}/{n2}: {ps}"

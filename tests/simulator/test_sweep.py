@@ -97,7 +97,7 @@ def test_fig6_and_testbed_cli(tmp_path):
                  str(tmp_path / "tb.png")]) == 0
     r = json.loads(tb.read_text())
     assert r["latency_s"] == 0.17 and 0.0 <= r["swarm_p_capture"] <= 1.0
-    ideal = float(reproduce.latency_threshold(0.17, u_max=6.0, rho_a=0.6, rho_p=0.4))
+    ideal = r["static_threshold_ideal_gamma"]  # agent.theory.gamma_prop1_delay
     assert ideal == pytest.approx(1.787, abs=1e-3)
     # eq. (5) saturated at the encounter starts at full acceleration: within a few ticks of
     # the closed form; without latency, Prop. 1's Gamma = 1 up to the discrete encounter
