@@ -27,11 +27,13 @@ from logs.series import RunSeries, load_series, pursuit_intervals
 
 def _f(x) -> float | None:
     x = float(x)
-    return None if not np.isfinite(x) else round(x, 6)
+    return x if np.isfinite(x) else None
 
 
-def traffic(log: McapLog) -> dict[str, Any]:
-    """Rates per key and latency percentiles per topic."""
+def traffic(log: McapLog, sim_s: float | None = None) -> dict[str, Any]:
+    """Rates per key (per wall-clock second of the recording) and per topic (also per simulated
+    second: a lockstep run's wall-clock pace is whatever the processes reached), latency
+    percentiles per topic."""
     run = log.require_run()
     keys = wire.Keys(run.swarm)
     dur = log.duration_s
@@ -56,6 +58,8 @@ def traffic(log: McapLog) -> dict[str, Any]:
             "rate_per_key_hz": rates,
             "rate_per_topic_hz": {k: round(v / dur, 3) if dur else None
                                   for k, v in sorted(per_topic.items())},
+            "per_sim_second": {k: round(v / sim_s, 3) for k, v in sorted(per_topic.items())}
+            if sim_s else None,
             "latency": latency}
 
 
@@ -168,9 +172,13 @@ def analyze(log: McapLog, series: bool = True) -> dict[str, Any]:
         "closest_approach": closest_approach(s),
         "pursuit": pursuit(s),
         "speeds": speeds(s, series=series),
-        "traffic": traffic(log),
+        "traffic": traffic(log, (float(s.t[-1]) + s.dt) if s.t.size else None),
         "drops": drops(log, s),
     }
+
+
+def _g(x) -> str:
+    return "-" if x is None else f"{x:.4g}"
 
 
 def format_analysis(a: dict[str, Any]) -> str:
@@ -184,22 +192,26 @@ def format_analysis(a: dict[str, Any]) -> str:
     for p in o["pursuit_starts"]:
         lines.append(f"pursuit   guardian {p['guardian']} from t = {p['t_s']:.2f} s")
     if c.get("intruder") is not None:
-        lines.append(f"closest   intruder to O {c['to_origin_m']} m at {c['t_origin_s']} s; to "
-                     f"guardian {c['nearest_guardian']} {c['closest_m']} m")
-    tp = {g: t for g, t in a["pursuit"]["time_in_pursuit_s"].items() if t > 0}
-    lines.append(f"in pursuit {tp or 'nobody'} [s]")
+        lines.append(f"closest   intruder to O {_g(c['to_origin_m'])} m at {_g(c['t_origin_s'])} "
+                     f"s; to guardian {c['nearest_guardian']} {_g(c['closest_m'])} m")
+    tp = [f"guardian {g} {t:.2f} s" for g, t in a["pursuit"]["time_in_pursuit_s"].items()
+          if t > 0]
+    lines.append(f"in pursuit {', '.join(tp) or 'nobody'}")
     sp = a["speeds"]
-    lines.append(f"speeds    mean |v_r| {sp['mean_abs_radial']} m/s, mean |v_t| "
-                 f"{sp['mean_abs_tangential']} m/s (over guardians and time)")
+    lines.append(f"speeds    mean |v_r| {_g(sp['mean_abs_radial'])} m/s, mean |v_t| "
+                 f"{_g(sp['mean_abs_tangential'])} m/s (over guardians and time)")
     for g, v in sp["per_guardian"].items():
-        lines.append(f"  guardian {g:>3}: |v_r| {v['mean_abs_radial']}  |v_t| "
-                     f"{v['mean_abs_tangential']}  v_t {v['mean_tangential']}")
+        lines.append(f"  guardian {g:>3}: |v_r| {_g(v['mean_abs_radial'])}  |v_t| "
+                     f"{_g(v['mean_abs_tangential'])}  v_t {_g(v['mean_tangential'])} m/s")
     t = a["traffic"]
     lines.append(f"traffic   {t['messages']} messages over {t['duration_s']} s: " + ", ".join(
-        f"{k} {v}/s" for k, v in t["rate_per_topic_hz"].items()))
+        f"{k} {_g(v)}/s" for k, v in t["rate_per_topic_hz"].items()))
+    if t["per_sim_second"]:
+        lines.append("  per simulated second: " + ", ".join(
+            f"{k} {_g(v)}" for k, v in t["per_sim_second"].items()))
     for topic, q in t["latency"].items():
-        lines.append(f"  latency {topic:<7} p50 {q['p50_ms']} ms  p90 {q['p90_ms']} ms  p99 "
-                     f"{q['p99_ms']} ms  max {q['max_ms']} ms  (n = {q['n']})")
+        lines.append(f"  latency {topic:<7} p50 {_g(q['p50_ms'])} ms  p90 {_g(q['p90_ms'])} ms  "
+                     f"p99 {_g(q['p99_ms'])} ms  max {_g(q['max_ms'])} ms  (n = {q['n']})")
     d = a["drops"]
     lines.append(f"drops     agents {d['agents_total']}, world "
                  f"{(d['world'] or {}).get('samples_dropped')}, recorder "

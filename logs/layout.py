@@ -134,7 +134,7 @@ def run_metadata(swarm: str, extra: dict[str, Any] | None = None) -> dict[str, s
         "recorder": "logs.recorder",
     }
     for key, value in (extra or {}).items():
-        if key in ("swarm", "schema_version"):
+        if key in meta:
             continue  # the recorder knows these itself
         meta[str(key)] = value if isinstance(value, str) else json.dumps(value, sort_keys=True)
     return meta
@@ -211,7 +211,8 @@ def version_warnings(run: RunInfo) -> list[str]:
         out.append(f"warning: log written by mosquito-swarm {run.package_version}, "
                    f"installed is {__version__}")
     here = git_revision()
-    if "unknown" not in (run.git_revision, here) and run.git_revision != here:
+    if "unknown" not in (run.git_revision, here) and run.git_revision.split("+")[0] != \
+            here.split("+")[0]:
         out.append(f"warning: log written at git revision {run.git_revision[:12]}, "
                    f"this checkout is {here[:12]}")
     return out

@@ -290,7 +290,11 @@ def _scan_chunk(log: McapLog, data: bytes) -> None:
 
 def _check_run(log: McapLog) -> None:
     meta = log.metadata.get(layout.RUN_METADATA)
-    if meta is None:
+    if meta is None and not log.finished and not log.library:
+        log.run_error = (f"the file ends at byte {log.size}, before its header and run "
+                         "metadata: nothing of the run is left to read")
+        log.warnings.append(f"warning: {log.run_error}")
+    elif meta is None:
         log.run_error = (f"no {layout.RUN_METADATA} metadata: this MCAP was not written by "
                          f"`mosquito record` (library {log.library!r})")
         log.warnings.append(f"warning: {log.run_error}")

@@ -137,3 +137,64 @@ def rewrite_log(src: Path, dst: Path, alter) -> None:
         if "mosquito.recorder" in log.metadata:
             w.add_metadata("mosquito.recorder", log.metadata["mosquito.recorder"])
         w.finish()
+
+
+#: fig5's guardians and gains, with an intruder aimed at guardian 0 early and fast enough to be
+#: caught (Gamma = 2): a 4 s, 4-guardian run with a pursuit and a capture (guardian 1, t = 2.04 s
+#: at seed 1), short enough to share across the log tests.
+CAPTURE_SCENARIO = """\
+name = "capture4"
+seed = 1
+[vehicle]
+u_max = 1.0
+[perception]
+rho_p = 0.5
+rho_a = 1.0
+[gains]
+c = 0.5
+b = 3.0
+k_center = 100.0
+[swarm]
+n = 4
+formation = "orbit"
+r_min = 0.3
+v_max = 1.2
+spin = "random"
+[intruder]
+gamma = 2.0
+aim = "guardian"
+aim_guardian = 0
+arrival_s = 1.5
+[timing]
+dt = 0.02
+duration_s = 4.0
+capture_hold_s = 1.0
+"""
+
+
+@dataclass
+class RecordedRun:
+    path: Path
+    summary: dict
+    """the launcher's --json summary (run_end, agent counters, the recorder's counts)"""
+
+
+@pytest.fixture(scope="session")
+def recorded_run(tmp_path_factory) -> RecordedRun:
+    """One real multi-process run (`mosquito run --record`), shared by the log tests."""
+    from tests.support import Procs
+
+    d = tmp_path_factory.mktemp("run")
+    scenario = d / "capture4.toml"
+    scenario.write_text(CAPTURE_SCENARIO)
+    path = d / "run.mcap"
+    procs = Procs()
+    try:
+        p = procs.start(["agent.cli", "run", "--scenario", str(scenario), "--seed", "1",
+                         "--record", str(path), "--json", "--swarm", unique_swarm("rec")])
+        out, err = p.communicate(timeout=180)
+    finally:
+        procs.close()
+    assert p.returncode == 0, err.decode()[-3000:]
+    lines = [ln for ln in out.decode().splitlines() if ln.startswith("{")]
+    return RecordedRun(path, json.loads(lines[-1]))

@@ -19,8 +19,8 @@ from agent.perception import Phase
 from logs.recorder import Recorder
 
 
-def simulate_log(path: Path, scenario: Scenario, seed: int, swarm: str, ticks: int | None = None
-                 ) -> dict:
+def simulate_log(path: Path, scenario: Scenario, seed: int, swarm: str, ticks: int | None = None,
+                 chunk_size: int = 1 << 20) -> dict:
     """Write a lockstep run of `ticks` ticks (default: the scenario's); return its summary."""
     from simulator.model import TruthEvent, WorldModel
 
@@ -28,7 +28,7 @@ def simulate_log(path: Path, scenario: Scenario, seed: int, swarm: str, ticks: i
     n = scenario.swarm.n
     ticks = scenario.ticks if ticks is None else ticks
     meta = {"scenario": scenario.to_dict(), "seed": seed, "mode": "lockstep", "agents": n}
-    rec = Recorder(path, swarm, meta)
+    rec = Recorder(path, swarm, meta, chunk_size=chunk_size)
     t_ns = [1_700_000_000_000_000_000]
 
     def put(key: str, msg) -> None:

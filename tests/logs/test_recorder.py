@@ -159,3 +159,27 @@ def test_sigterm_finishes_an_idle_recording(procs, hub, swarm, tmp_path):
     log = open_log(out)
     assert log.finished and log.message_count == 0
     assert recorder_summary(log)["stop_reason"] == "SIGTERM"
+
+
+@pytest.mark.slow
+def test_a_launched_run_is_recorded_whole(recorded_run):
+    """`mosquito run --record`: everything the world and the agents say they published."""
+    s = recorded_run.summary
+    log = open_log(recorded_run.path)
+    assert log.finished and not log.warnings
+    rec = s["record"]
+    assert rec["received"] == rec["written"] == log.message_count
+    per_topic: Counter[str] = Counter()
+    per_cmd: Counter[str] = Counter()
+    keys = wire.Keys(log.run.swarm)
+    for cid, ch in log.channels.items():
+        topic, args = keys.parse(ch.topic)
+        per_topic[topic] += log.counts[cid]
+        if topic == "cmd":
+            per_cmd[args[0]] += log.counts[cid]
+    for topic, n in s["published"].items():  # the world's own count, run_end included
+        assert per_topic[topic] == n, topic
+    assert per_cmd == {gid: a["published"] for gid, a in s["per_agent"].items()}
+    assert len([c for c in log.channels.values() if "/cmd/" in c.topic]) == s["agents"]
+    assert log.run.mode == "lockstep" and log.run.seed == 1
+    assert log.run.scenario["name"] == "capture4"
