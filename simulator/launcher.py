@@ -70,6 +70,9 @@ class RunOptions:
     logs: Path | None = None
     start_timeout_s: float | None = None
     """how long to wait for every token (default: 30 s + 1.5 s per agent)"""
+    agent_program: tuple[str, ...] = ("-m", "agent")
+    """what the agents run, after the Python interpreter (a profiler or a benchmark's variant
+    can wrap `agent.__main__.main`); it gets the `python -m agent` arguments"""
 
 
 def resolve_scenario(opts: RunOptions) -> Scenario:
@@ -322,7 +325,7 @@ class Launcher:
                               [world, rec])
         for i in range(self.n):
             self.agents.append(self._start(f"agent{i}", [
-                "-m", "agent", "--id", str(i), "--swarm", self.swarm, "--config", str(config),
+                *o.agent_program, "--id", str(i), "--swarm", self.swarm, "--config", str(config),
                 *self._transport_args()]))
         self._wait_tokens([self.keys.alive("agent", i) for i in range(self.n)],
                           f"{self.n} agents", timeout, [world, *self.children.values()])
