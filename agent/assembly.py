@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from agent.controller import Bodies
 from agent.wire import Cell, Clock, PoseCell
 
 
@@ -65,3 +66,26 @@ class TickAssembler:
         self.frames = {k: v for k, v in self.frames.items() if k > tick}
         self.clocks = {k: v for k, v in self.clocks.items() if k > tick}
         return cells
+
+
+def usable_bodies(cells: list[PoseCell]) -> tuple[Bodies, frozenset[int]]:
+    """The bodies of `cells` an agent may perceive, and the ids dropped as not tracked.
+
+    Motion capture marks each body's tracking-valid flag (`PoseCell.valid`; empty means all
+    valid, as the world publishes). A body whose flag is False is left out of perception for
+    that frame, never silently used; the agent counts it, and fails safe if it is itself. The
+    agent process and `mosquito verify` both build the controller's input with this function.
+    """
+    if all(not c.valid or all(c.valid) for c in cells):
+        return Bodies.merge(cells), frozenset()
+    keep, dropped = [], set()
+    for c in cells:
+        if not c.valid or all(c.valid):
+            keep.append(c)
+            continue
+        idx = [k for k, ok in enumerate(c.valid) if ok]
+        dropped.update(i for i, ok in zip(c.ids, c.valid, strict=True) if not ok)
+        pos, vel = c.positions[idx], c.velocities[idx]
+        keep.append(PoseCell.build(c.src, c.tick, c.t, c.cell, [c.ids[k] for k in idx],
+                                   [c.kinds[k] for k in idx], pos, vel, stamp=c.stamp))
+    return Bodies.merge(keep), frozenset(dropped)

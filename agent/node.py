@@ -36,12 +36,13 @@ import time
 from collections import Counter
 from typing import TextIO
 
+import numpy as np
 import zenoh
 
 from agent import wire
-from agent.assembly import TickAssembler
+from agent.assembly import TickAssembler, usable_bodies
 from agent.config import Scenario
-from agent.controller import Bodies, MemoryState, decide
+from agent.controller import Decision, MemoryState, decide
 from agent.errors import ConfigError
 from agent.live import LiveParams
 from agent.perception import Phase
@@ -59,6 +60,7 @@ COUNTERS = (
     "cells_fetched",  # cells fetched from the pose source after a jump (or to find itself)
     "cells_late",  # subscribed cells fetched because they had not arrived late_after_s after
     "fetch_failed", "own_pose_missing", "ticks_dropped",  # faults: inputs that never came
+    "untracked_bodies", "own_pose_untracked",  # mocap valid flag False: left out / fail safe
     "published", "ticks", "ticks_skipped",  # commands out; ticks acted on; older ticks skipped
     "params_applied", "params_rejected",  # live parameters
     "dropped",  # samples dropped as malformed, from a future schema or inconsistent
@@ -287,7 +289,14 @@ class AgentNode:
                     self.c["fetch_failed"] += 1
         used = [cells[c] for c in sorted(needed) if c in cells]
         before = self.memory
-        d = decide(self.gid, Bodies.merge(used), before, self.scenario, self.law)
+        bodies, untracked = usable_bodies(used)
+        if untracked:
+            self.c["untracked_bodies"] += len(untracked)
+        if self.gid in untracked:  # mocap lost this vehicle: fail safe (zero acceleration)
+            self.c["own_pose_untracked"] += 1
+            d = Decision(np.zeros(2), Phase.FAILSAFE, before, 0)
+        else:
+            d = decide(self.gid, bodies, before, self.scenario, self.law)
         cmd = wire.Command(
             id=self.gid, tick=clock.tick, t=clock.t, acc=(float(d.acc[0]), float(d.acc[1])),
             phase=int(d.phase), target=d.state.target,

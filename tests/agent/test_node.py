@@ -20,7 +20,7 @@ import zenoh
 
 from agent import wire
 from agent.config import load_scenario
-from agent.perception import Kind
+from agent.perception import Kind, Phase
 from agent.pose_server import PoseServer
 from agent.transport import make_config, open_session
 from tests.support import ROOT, endpoint, wait_for
@@ -43,7 +43,8 @@ class Hub:
             lambda smp: self.cmds.put(wire.decode("cmd", smp.payload.to_bytes())),
             indirect=False))
 
-    def cells(self, tick: int, bodies: dict[int, tuple[float, float]]) -> list[wire.PoseCell]:
+    def cells(self, tick: int, bodies: dict[int, tuple[float, float]],
+              untracked: frozenset[int] = frozenset()) -> list[wire.PoseCell]:
         by_cell: dict = {}
         for i in sorted(bodies):
             by_cell.setdefault(wire.cell_of(np.array(bodies[i]), self.scenario.cell_size),
@@ -53,8 +54,9 @@ class Hub:
             ids = by_cell[cell]
             kinds = [Kind.INTRUDER if i == INTRUDER else Kind.GUARDIAN for i in ids]
             pos = np.array([bodies[i] for i in ids], dtype=float)
+            valid = [i not in untracked for i in ids] if untracked else []
             out.append(wire.PoseCell.build("test", tick, tick * 0.02, cell, ids, kinds, pos,
-                                           np.zeros_like(pos)))
+                                           np.zeros_like(pos), valid))
         return out
 
     def start(self, procs, gid: int = 0, scenario: str = "fig5"):
@@ -66,8 +68,9 @@ class Hub:
                  30, f"liveliness token {key}")
         return p
 
-    def tick(self, tick: int, bodies, clock_first: bool = False) -> wire.Command:
-        cells = self.cells(tick, bodies)
+    def tick(self, tick: int, bodies, clock_first: bool = False,
+             untracked: frozenset[int] = frozenset()) -> wire.Command:
+        cells = self.cells(tick, bodies, untracked)
         if clock_first:  # cells after their clock: the agent must wait for them
             self.server.serve(tick, tick * 0.02, cells)
             self.s.put(self.keys.clock(), wire.encode(wire.Clock(
@@ -115,13 +118,21 @@ def test_garbage_is_dropped_and_counted_and_late_cells_are_waited_for(hub, procs
     assert cmd.known_in == ()  # guardian 1 is perceived (A1) but never identified (A2)
     assert {(c[0], c[1]) for c in cmd.inputs} == {(0, 0)}
     assert np.all(np.isfinite(cmd.acc))
+    near = {0: (0.3, 0.3), 1: (0.6, 0.3), INTRUDER: (5.0, 5.0)}  # 1 within rho_p, not tracked
+    cmd = hub.tick(2, near, untracked=frozenset({1}))
+    assert cmd.phase == Phase.SWARMING
+    assert hub.tick(3, near).known_in == ()  # untracked at tick 2: not identified then
+    cmd = hub.tick(4, near, untracked=frozenset({0}))  # mocap lost the vehicle itself
+    assert cmd.known_in == (1,)  # identified at tick 3, tracked again
+    assert cmd.phase == Phase.FAILSAFE and cmd.acc == (0.0, 0.0)
     final = _final(p, signal.SIGTERM)
     c = final["counters"]
     assert final["end"] == "signal"
     assert c["dropped_malformed"] == 2 and c["dropped"] == 2
     assert c["out_of_range_samples"] == 0
-    assert c["hidden_identities"] == 2  # guardian 1, both ticks
-    assert c["published"] == 2 and c["cells_fetched"] == 0 and c["cells_late"] == 0
+    assert c["hidden_identities"] == 2  # guardian 1, at ticks 0 and 1
+    assert c["untracked_bodies"] == 2 and c["own_pose_untracked"] == 1
+    assert c["published"] == 5 and c["cells_fetched"] == 0 and c["cells_late"] == 0
 
 
 def test_a_jump_beyond_the_subscribed_cells_fetches_them_and_resubscribes(hub, procs):
