@@ -93,9 +93,11 @@ class AgentNode:
         self.memory = MemoryState()
         self.live = LiveParams.of(scenario)
         self.law = self.live.law(scenario)
+        self._gains: dict[str, float] = {}
         self.phase = Phase.SWARMING
         self.tick = -1
         self.subscribed: frozenset[wire.Cell] = frozenset()
+        self._cell: wire.Cell | None = None
         self._accepting: frozenset[wire.Cell] = frozenset()
         self._subs: dict[wire.Cell, zenoh.Subscriber] = {}
         self._fixed: list = []
@@ -181,6 +183,9 @@ class AgentNode:
 
     def resubscribe(self, cell: wire.Cell) -> None:
         """Subscribe to the 3 x 3 cells around `cell` (declare new ones, then drop old ones)."""
+        if cell == self._cell:
+            return
+        self._cell = cell
         new = wire.neighbourhood(cell)
         if new == self.subscribed:
             return
@@ -239,6 +244,7 @@ class AgentNode:
             print(f"agent {self.gid}: live parameter refused: {exc}", file=self.log)
             return
         self.law = self.live.law(self.scenario)
+        self._gains = dict(self.live.gains)
         self.c["params_applied"] += 1
         self.publish_status()  # tells `mosquito param` it arrived
 
@@ -302,7 +308,7 @@ class AgentNode:
             phase=int(d.phase), target=d.state.target,
             inputs=tuple((pc.cell[0], pc.cell[1], pc.tick) for pc in used),
             known_in=tuple(sorted(before.known)), target_in=before.target,
-            param_seq=self.live.seq, h_des=self.live.h_des, gains=dict(self.live.gains))
+            param_seq=self.live.seq, h_des=self.live.h_des, gains=self._gains)
         self._cmd_pub.put(wire.encode(cmd))
         self.c["published"] += 1
         self.c["ticks"] += 1

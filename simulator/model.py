@@ -72,6 +72,7 @@ class WorldModel:
         self.closest_origin = math.inf
         self.t_closest_origin = 0.0
         self.events: list[TruthEvent] = []
+        self._dist = self.intruder_distances()
         self._observe()
 
     # ---- state --------------------------------------------------------------------------------
@@ -100,11 +101,15 @@ class WorldModel:
         cell the bodies are sorted by id (guardians, then the intruder)."""
         pos, vel = self.bodies()
         cell = cells_of(pos, self.scenario.cell_size)
+        order = np.lexsort((self.ids, cell[:, 1], cell[:, 0]))  # by cell, then by id
+        cell, ids, kinds = cell[order], self.ids[order], self.kinds[order]
+        pos, vel = pos[order], vel[order]
+        cuts = np.flatnonzero(np.any(cell[1:] != cell[:-1], axis=1)) + 1
         out = []
-        for cx, cy in sorted({(int(a), int(b)) for a, b in cell}):
-            idx = np.flatnonzero((cell[:, 0] == cx) & (cell[:, 1] == cy))  # ids ascend
-            out.append(PoseCell.build(src, self.tick, self.t, (cx, cy), self.ids[idx],
-                                      self.kinds[idx], pos[idx], vel[idx]))
+        for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(ids)], strict=True):
+            out.append(PoseCell.build(src, self.tick, self.t, (int(cell[a, 0]), int(cell[a, 1])),
+                                      ids[a:b].tolist(), kinds[a:b].tolist(), pos[a:b],
+                                      vel[a:b]))
         return out
 
     # ---- dynamics -----------------------------------------------------------------------------
@@ -128,17 +133,18 @@ class WorldModel:
         for gid, target in (pursuit or {}).items():
             if 0 <= int(gid) < self.n and target == INTRUDER_ID:
                 chasing[int(gid)] = True
-        within_before = self.intruder_distances() <= self.scenario.perception.rho_a
+        rho_a = self.scenario.perception.rho_a
+        within_before = self._dist <= rho_a
         self.vehicles = step(self.vehicles, cmd, self.scenario.vehicle, self.dt, noise)
         self.tick += 1
-        within_after = self.intruder_distances() <= self.scenario.perception.rho_a
-        self._pursuit(chasing, chasing & within_before & within_after)
+        self._dist = self.intruder_distances()
+        self._pursuit(chasing, chasing & within_before & (self._dist <= rho_a))
         self._observe()
         return self.events[before:]
 
     def _pursuit(self, chasing: np.ndarray, holding: np.ndarray) -> None:
         t0 = self.t - self.dt
-        d = self.intruder_distances()
+        d = self._dist
         for i in np.flatnonzero(chasing & ~self.pursued):
             self.events.append(TruthEvent("pursuit_start", self.tick - 1, t0,
                                           {"guardian": int(i), "distance_m": float(d[i])}))
@@ -154,7 +160,7 @@ class WorldModel:
         self.pursuing = holding
 
     def _observe(self) -> None:
-        d = self.intruder_distances()
+        d = self._dist
         r_t, _ = self.intruder()
         rho_p = self.scenario.perception.rho_p
         for i in np.flatnonzero((d <= rho_p) & ~self.encountered):
