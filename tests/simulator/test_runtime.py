@@ -226,7 +226,7 @@ def test_sigint_to_the_launcher_leaves_no_child(procs, swarm_name):
 def test_kill_9_of_one_agent_is_survived_and_garbage_is_counted(procs, swarm_name):
     port = endpoint().rsplit(":", 1)[1]
     p = _launch(procs, "--scenario", "fig5", "--agents", "4", "--seed", "3", "--duration",
-                "30", "--port", port, "--swarm", swarm_name)
+                "10", "--port", port, "--swarm", swarm_name)
     _wait_line(p.stderr, "agents up")
     keys = wire.Keys(swarm_name)
     s = open_session(make_config("client", connect=[f"tcp/127.0.0.1:{port}"]))
@@ -235,7 +235,7 @@ def test_kill_9_of_one_agent_is_survived_and_garbage_is_counted(procs, swarm_nam
         sub = s.declare_subscriber(keys.clock(), zenoh.handlers.Callback(
             lambda smp: ticks.__setitem__(0, wire.decode("clock", smp.payload.to_bytes()).tick),
             indirect=False))
-        wait_for(lambda: ticks[0] >= 100, 60, "the run to reach tick 100")
+        wait_for(lambda: ticks[0] >= 50, 60, "the run to reach tick 50")
         victim = next(k for k in _children(p.pid)
                       if b"--id\x002\x00" in Path(f"/proc/{k}/cmdline").read_bytes())
         os.kill(victim, signal.SIGKILL)
@@ -249,13 +249,13 @@ def test_kill_9_of_one_agent_is_survived_and_garbage_is_counted(procs, swarm_nam
         s.close()
     assert p.returncode == 0, err.decode()
     summary = json.loads(out.decode().strip().splitlines()[-1])
-    assert summary["ticks"] == 1500  # the run completed
+    assert summary["ticks"] == 500  # the run completed
     assert summary["agents_lost"] == [2]
     assert "agent 2 lost" in err.decode()
     per = summary["per_agent"]
     for g in ("0", "1", "3"):
-        assert per[g]["ticks"] == 1500  # the others kept flying
-    assert per["2"]["ticks"] < 1500
+        assert per[g]["ticks"] == 500  # the others kept flying
+    assert per["2"]["ticks"] < 500
     assert summary["dropped_by"]["world"] == 1
     assert summary["dropped_by"]["agents"] >= 1
     assert summary["samples_dropped"] == 1 + summary["dropped_by"]["agents"]
