@@ -6,7 +6,10 @@ For each N in (4, 12, 24, 50) by default:
   world, N agent processes running perception + eq. (13)); ticks/s as the world measures it from
   tick 0 to run_end (start-up excluded);
 - naive: `bench/naive_barrier.py`: one message per body per tick, trivial agents that reply to a
-  tick message, the world waits for N replies; same topology (router + clients).
+  tick message, the world waits for N replies; same topology (router + clients);
+- bare: the runtime again, with `bench/null_law_agent.py` (the real agent process deciding with
+  the central force of eq. (9) alone instead of perception + eq. (13)): what the transport and
+  the runtime cost without the control law.
 
 Goals (issue 3): N = 12 at least as fast as the naive barrier; N = 50 at >= 50 ticks/s.
 
@@ -87,7 +90,7 @@ def main() -> int:
     a = ap.parse_args()
     print(f"# lockstep benchmark, {datetime.date.today()}, {machine()}")
     print("| N | runtime ticks/s | naive barrier ticks/s | runtime / naive "
-          "| runtime, null law, ticks/s | null law / naive |")
+          "| runtime, bare eq. (9), ticks/s | bare / naive |")
     print("|---|---|---|---|---|---|")
     rows = {}
     for n in a.agents:

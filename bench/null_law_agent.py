@@ -1,8 +1,10 @@
-"""A guardian process whose control law is replaced by zero acceleration (benchmark only).
+"""A guardian process whose decision is the bare central force, eq. (9) (benchmark only).
 
 Everything else is the real agent (`agent.node`): cell subscriptions, tick assembly, decoding,
-provenance, commands and statuses. bench_lockstep.py runs it to separate what the transport and
-the runtime cost from what perception and eq. (13) (`agent.controller.decide`) cost.
+provenance, commands and statuses. Instead of `agent.controller.decide` (perception (A1)/(A2)
+and all of eq. (13)) it commands F_center alone, one vectorized call that keeps the swarm
+around O as the real law does (so the world publishes as many cells). bench_lockstep.py runs it
+to separate what the transport and the runtime cost from what perception and eq. (13) cost.
 """
 
 from __future__ import annotations
@@ -15,12 +17,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from agent import node  # noqa: E402
+from agent.control import central_force  # noqa: E402
 from agent.controller import Decision  # noqa: E402
 from agent.perception import Phase  # noqa: E402
 
 
 def null_decide(gid, bodies, state, scenario, params) -> Decision:
-    return Decision(np.zeros(2), Phase.SWARMING, state, 0)
+    r = bodies.pos[np.flatnonzero(bodies.ids == gid)[0]]
+    return Decision(central_force(r, params.k_center, params.u_center), Phase.SWARMING, state, 0)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ import zenoh
 
 from agent import wire
 from agent.config import load_scenario
+from agent.errors import ConfigError
 from agent.perception import update_identity
 from agent.transport import make_config, open_session
 from simulator.initial import INTRUDER_ID
@@ -100,6 +101,19 @@ def observer(swarm_name):
 
 def _run(obs: Observer, scenario, **kw) -> dict:
     return run(RunOptions(scenario=str(scenario), swarm=obs.keys.swarm, connect=[obs.ep], **kw))
+
+
+def test_a_bad_scenario_is_refused_before_anything_starts(tmp_path):
+    before = _children(os.getpid())
+    with pytest.raises(ConfigError, match="swarm.n = 0"):
+        run(RunOptions(scenario="fig5", agents=0))
+    bad = tmp_path / "bad.toml"
+    bad.write_text((ROOT / "agent/scenarios/static.toml").read_text().replace("c = 0.9", "c = 2.0"))
+    r = subprocess.run([sys.executable, "-m", "agent.cli", "run", "--scenario", str(bad)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "eq. (3)" in r.stderr
+    assert _children(os.getpid()) == before
 
 
 def test_perception_in_the_transport_and_a2_through_the_stack(observer):
