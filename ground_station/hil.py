@@ -1,0 +1,238 @@
+"""`mosquito hil --scenario NAME --seed K --duration T [--json]`: the whole chain, no hardware.
+
+    plant (simulator.dynamics + the sticks' inverse, the vehicle's delay) -> fake Motive (NatNet
+    4.1 over UDP on loopback) -> ground station -> Zenoh -> guardians (`python -m agent`) ->
+    ground station -> serial (one pty per vehicle) -> fake Arduino -> PPM datagram -> plant
+
+Every box is its own OS process and every link the real one: NatNet bytes on UDP, Zenoh
+sessions, pseudo-terminals opened with `serial.serial_for_url`. Order (each step waits for a
+line or a liveliness token, never a sleep): host a Zenoh router on a free loopback port; start
+the plant and fake Motive, read its ports from its "ready" line; start one fake Arduino per
+vehicle (`--port pty`), read the pty paths; write a vehicles file for N vehicles from the
+template's [sticks] and start the ground station on those ptys, wait for `alive/gs/0`; start the
+N agents and wait for their tokens. The ground station waits for tracking and agents, arms,
+takes off, hovers, flies the mission, lands and exits with its summary; then everything is torn
+down (SIGINT, grace, SIGKILL of each process group) and the summary printed.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import sys
+import tempfile
+import time
+import tomllib
+import uuid
+from pathlib import Path
+from typing import Any
+
+from agent import wire
+from agent.config import load_scenario
+from agent.errors import RunError
+from simulator.launcher import Child, scenario_toml, stop_all
+
+STARTUP_S = 60.0
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float | str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise RunError(f"cannot write {v!r} to TOML")
+
+
+def _toml_table(name: str, table: dict) -> list[str]:
+    lines = [f"[{name}]"] if name else []
+    lines += [f"{k} = {_toml_value(v)}" for k, v in table.items() if not isinstance(v, dict)]
+    for k, v in table.items():
+        if isinstance(v, dict):
+            lines += ["", *_toml_table(f"{name}.{k}" if name else k, v)]
+    return lines
+
+
+def vehicles_toml(template: str | Path, n: int, mocap: dict, scenario_file: str) -> str:
+    """A vehicles file for N vehicles: the template's [mocap], [serial], [sticks], with mocap
+    overrides, vehicle i = rigid body i + 1 (its serial URL comes from --serial)."""
+    from ground_station.vehicles import vehicles_path
+
+    data = tomllib.loads(vehicles_path(template).read_text())
+    data["mocap"] = {**data.get("mocap", {}), **mocap}
+    lines = [f"scenario = {_toml_value(scenario_file)}", ""]
+    for section in ("mocap", "serial", "sticks"):
+        if section in data:
+            lines += [*_toml_table(section, data[section]), ""]
+    for i in range(n):
+        lines += ["[[vehicle]]", f"id = {i}", f"rigid_body = {i + 1}", f'name = "hil-{i}"',
+                  f'serial = "set-by-hil-{i}"', ""]
+    return "\n".join(lines)
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Hil:
+    def __init__(self, args, log=sys.stderr) -> None:
+        self.args, self.log = args, log
+        overrides: dict[str, Any] = {}
+        if args.seed is not None:
+            overrides["seed"] = args.seed
+        if args.duration is not None:
+            overrides["timing.duration_s"] = args.duration
+        self.scenario = load_scenario(args.scenario, overrides)  # refused before anything starts
+        self.n = self.scenario.swarm.n
+        self.swarm = f"hil-{uuid.uuid4().hex[:8]}"
+        self.keys = wire.Keys(self.swarm)
+        self.children: list[Child] = []
+        self.tokens: set[str] = set()
+
+    def _open(self) -> None:
+        import zenoh
+
+        from agent.transport import free_tcp_port, make_config, open_session
+
+        self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        self.session = open_session(make_config("router", [], [self.endpoint]))
+        self._alive = self.session.liveliness().declare_subscriber(
+            self.keys.alive_all(), zenoh.handlers.RingChannel(4096), history=True)
+
+    def _drain(self) -> None:
+        import zenoh
+
+        while (s := self._alive.try_recv()) is not None:
+            key = str(s.key_expr)
+            if s.kind == zenoh.SampleKind.PUT:
+                self.tokens.add(key)
+            else:
+                self.tokens.discard(key)
+
+    def _start(self, name: str, args: list[str]) -> Child:
+        child = Child(name, args, self.log_dir)
+        self.children.append(child)
+        return child
+
+    def _wait(self, what: str, done, watch: list[Child], timeout: float = STARTUP_S):
+        deadline = time.monotonic() + timeout
+        while True:
+            self._drain()
+            value = done()
+            if value:
+                return value
+            for c in watch:
+                if not c.alive():
+                    raise RunError(f"hil: {c.name} exited (code {c.proc.returncode}) before "
+                                   f"{what}:\n{c.stderr_tail()}")
+            if time.monotonic() > deadline:
+                raise RunError(f"hil: timed out after {timeout:.0f} s waiting for {what}")
+            time.sleep(0.02)  # polling our own files and ring channel
+
+    @staticmethod
+    def _line(child: Child, event: str) -> dict | None:
+        return next((x for x in child.json_lines() if x.get("event") == event), None)
+
+    def run(self) -> dict[str, Any]:
+        a, s = self.args, self.scenario
+        t_start = time.monotonic()
+        scenario_file = self.log_dir / "scenario.toml"
+        scenario_file.write_text(scenario_toml(s))
+        self._open()
+        data_port = _free_udp_port()
+        transport = "multicast" if a.multicast else "unicast"
+        rate = a.rate or 1.0 / s.timing.dt
+        mocap = {"server": "127.0.0.1", "local": "127.0.0.1", "transport": transport,
+                 "data_port": data_port, "command_port": 1510, "velocity_filter": 1.0}
+        vehicles = self.log_dir / "vehicles.toml"
+        vehicles.write_text(vehicles_toml(a.vehicles, self.n, mocap, str(scenario_file)))
+        plant = self._start("plant", [
+            "-m", "ground_station.fake_motive", "--vehicles", str(vehicles), "--scenario",
+            str(scenario_file), "--seed", str(s.seed), "--rate", str(rate), "--ppm-port", "0",
+            "--command-port", "0", "--data-port", str(data_port), f"--{transport}",
+            "--local", "127.0.0.1"])
+        ready = self._wait("the plant's ready line", lambda: self._line(plant, "ready"), [plant])
+        boards = [self._start(f"arduino{i}", [
+            "-m", "ground_station.fake_arduino", "--port", "pty", "--ppm-udp",
+            f"127.0.0.1:{ready['ppm_port']}", "--vid", str(i)]) for i in range(self.n)]
+        ptys = [self._wait(f"fake Arduino {i}'s pty", lambda b=b: self._line(b, "listening"),
+                           [plant, b])["port"] for i, b in enumerate(boards)]
+        gs_args = ["-m", "agent.cli", "ground-station", "--vehicles", str(vehicles), "--swarm",
+                   self.swarm, "--scenario", str(scenario_file), "--seed", str(s.seed),
+                   "--command-port", str(ready["command_port"]), "--duration",
+                   str(s.timing.duration_s), "--json", "--connect", self.endpoint]
+        for p in ptys:
+            gs_args += ["--serial", p]
+        if a.no_intruder:
+            gs_args.append("--no-intruder")
+        gs = self._start("ground_station", gs_args)
+        self._wait("the ground station", lambda: self.keys.alive("gs", 0) in self.tokens,
+                   [plant, gs, *boards])
+        for i in range(self.n):
+            self._start(f"agent{i}", ["-m", "agent", "--id", str(i), "--swarm", self.swarm,
+                                      "--config", str(scenario_file), "--connect",
+                                      self.endpoint])
+        self._wait(f"{self.n} agents", lambda: all(self.keys.alive("agent", i) in self.tokens
+                                                   for i in range(self.n)),
+                   self.children)
+        startup_s = time.monotonic() - t_start
+        print(f"hil: {self.n} vehicles, plant at {rate:g} Hz, NatNet {transport}, up in "
+              f"{startup_s:.1f} s; flying {s.timing.duration_s:g} s of {s.name} (swarm "
+              f"{self.swarm})", file=self.log, flush=True)
+        limit = 30.0 + s.timing.duration_s + 30.0  # takeoff, mission, landing
+        self._wait("the ground station to land and exit", lambda: not gs.alive(),
+                   [plant, *boards], timeout=limit)
+        summary = (gs.json_lines() or [{}])[-1]
+        if not summary:
+            raise RunError(f"hil: the ground station printed no summary:\n{gs.stderr_tail()}")
+        codes = stop_all(self.children)
+        summary["hil"] = {"startup_s": startup_s, "wall_s": time.monotonic() - t_start,
+                          "rate_hz": rate, "transport": transport, "swarm": self.swarm,
+                          "exit_codes": {c.name: code for c, code in
+                                         zip(self.children, codes, strict=True)},
+                          "plant": (self._line(plant, "end") or {}).get("counts", {})}
+        return summary
+
+    def close(self) -> None:
+        stop_all(self.children)
+        if getattr(self, "session", None) is not None:
+            self.session.close()
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    h = s["hil"]
+    lat = s.get("latency", {})
+    lines = [
+        f"hil: {h['transport']} NatNet at {h['rate_hz']:g} Hz, up in {h['startup_s']:.1f} s, "
+        f"{h['wall_s']:.1f} s in all",
+        f"  mission: {s.get('sim_time_s', 0):.1f} s; captured {s.get('captured')} by "
+        f"{s.get('capturer')} at {s.get('t_capture_s')} s (closest approach "
+        f"{s.get('closest_approach_m')} m)",
+        f"  swarm: mean speed {s.get('mean_speed_mps', 0):.2f} m/s, max radius "
+        f"{s.get('max_radius_m', 0):.2f} m",
+        f"  NatNet -> serial latency: p50 {lat.get('p50_ms')} ms, p99 {lat.get('p99_ms')} ms",
+        f"  failsafe events: {s.get('station', {}).get('failsafe_events', 0)}",
+    ]
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    hil = Hil(args)
+    tmp = None
+    if args.logs:
+        hil.log_dir = Path(args.logs)
+        hil.log_dir.mkdir(parents=True, exist_ok=True)
+    else:
+        tmp = tempfile.TemporaryDirectory(prefix="mosquito-hil-")
+        hil.log_dir = Path(tmp.name)
+    try:
+        summary = hil.run()
+    finally:
+        hil.close()
+        if tmp is not None:
+            tmp.cleanup()
+    print(json.dumps(summary) if args.json else format_summary(summary), flush=True)
+    return 0 if summary.get("mission_started") else 1

@@ -1,0 +1,613 @@
+"""The ground station: mocap in -> poses on Zenoh; commands from Zenoh -> sticks -> serial out.
+
+The bridge of the paper's testbed (Section IV, Fig. 7). Threads:
+
+- NatNet receive (`mocap.MocapClient`): per frame k, each vehicle's rigid body becomes a planar
+  pose (`poses`: axis convention, origin, heading, velocity from successive frames; a body not
+  tracked or missing is kept at its last pose and marked invalid), the virtual intruder is added
+  during the mission, and `agent.pose_server.PoseServer` publishes one PoseCell per occupied cell
+  and then the Clock - exactly what the world publishes, cell size from the scenario, so agents
+  cannot tell a flight from a simulation. Its queryable answers the agents' fetches.
+- Zenoh command callback: a guardian's Command -> `sticks.mix` with the vehicle's latest pose
+  (yaw compensation, altitude and yaw hold) -> the channels frame written to its Arduino at once.
+  The software latency from the NatNet datagram of frame k to these bytes is recorded per frame.
+- Watchdog (`serial.keepalive_hz`): failsafe sticks (`sticks.failsafe_channels`) for a vehicle
+  whose command is older than `serial.command_timeout_s` or whose mocap is stale
+  (`mocap.timeout_s`); otherwise it repeats the last sticks so the Arduino's 100 ms failsafe
+  only fires when the host is really gone. Every change is an Event "failsafe".
+- Telemetry (one thread, off the hot path): GsTelemetry "natnet" (frame, latency, pose,
+  validity), "sticks", "serial" (sequence, bytes, latency), "arduino" (status flags) per vehicle,
+  and the Events of the flight.
+
+Flight phases: WAITING (every vehicle tracked, every agent's liveliness token up) -> arm ->
+TAKEOFF (altitude hold and position hold until every vehicle hovers at z_des) -> MISSION
+(t = 0: the agents' commands fly the vehicles, the referee decides capture; `run_start` and at
+the end `run_end`, which also stops the agents) -> LANDING (a slow descent, then throttle cut and
+disarm) -> DONE. Times on the wire are mocap time, seconds since the first frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import queue
+import threading
+import time
+from collections import Counter, OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from agent import wire
+from agent.config import Aim, Scenario
+from agent.errors import ConfigError, HardwareError
+from agent.perception import Kind, Phase
+from agent.pose_server import PoseServer
+from ground_station import sticks
+from ground_station.mocap import MocapClient
+from ground_station.natnet import FrameOfData
+from ground_station.poses import BodyTracker, Pose, to_world, yaw_of
+from ground_station.referee import Referee, draw_intruder
+from ground_station.serial_link import SerialLink
+from ground_station.vehicles import VehiclesConfig, VehicleSpec
+from simulator.initial import INTRUDER_ID
+
+BLOCK = zenoh.CongestionControl.BLOCK
+HOLD_KP, HOLD_KD, HOLD_MAX = 1.0, 1.5, 1.0
+"""position hold before the mission: a = -kp (r - r_hold) - kd v, |a| <= HOLD_MAX [m/s^2]"""
+HOVER_TOL_M, HOVER_VZ, HOVER_HOLD_S = 0.1, 0.25, 0.5
+LAND_RATE, LANDED_Z, LAND_TIMEOUT_S = 0.4, 0.08, 10.0
+
+
+class FlightPhase(enum.StrEnum):
+    WAITING = "waiting"
+    TAKEOFF = "takeoff"
+    MISSION = "mission"
+    LANDING = "landing"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class StationOptions:
+    seed: int = 0
+    intruder: bool = True
+    duration_s: float | None = None
+    """mission length [s]; None: the scenario's timing.duration_s"""
+    takeoff: bool = True
+    """take off and hover before the mission; False: vehicles are already flying"""
+    takeoff_timeout_s: float = 30.0
+    wait_agents: bool = True
+    bypass_agents: bool = False
+    """bench baseline: no agents; each frame commands zero acceleration through the same path"""
+
+
+class Vehicle:
+    """One vehicle's runtime state (guarded by `lock`)."""
+
+    def __init__(self, spec: VehicleSpec, link: SerialLink, alpha: float, max_gap: float):
+        self.spec, self.link = spec, link
+        self.cfg = spec.sticks
+        self.tracker = BodyTracker(alpha, max_gap)
+        self.pose_rx = -math.inf
+        """monotonic time of the last valid pose"""
+        self.alt = sticks.AltState()
+        self.alt_t: float | None = None
+        self.cmd: wire.Command | None = None
+        self.cmd_rx = -math.inf
+        self.last_write = -math.inf
+        self.last_channels = sticks.failsafe_channels(self.cfg)
+        self.failsafe: str | None = "start"
+        self.hold: np.ndarray | None = None
+        self.lock = threading.Lock()
+
+    @property
+    def pose(self) -> Pose | None:
+        return self.tracker.pose
+
+
+class Station:
+    """The ground station on one Zenoh session."""
+
+    def __init__(self, session: zenoh.Session, keys: wire.Keys, scenario: Scenario,
+                 vehicles: VehiclesConfig, opts: StationOptions, log=None) -> None:
+        import sys
+
+        ids = sorted(v.id for v in vehicles.vehicles)
+        if ids != list(range(scenario.swarm.n)):
+            raise ConfigError(
+                f"the vehicles file flies guardians {ids} but scenario {scenario.name!r} has "
+                f"swarm.n = {scenario.swarm.n} (ids 0..{scenario.swarm.n - 1}): list one "
+                "[[vehicle]] per guardian, or set swarm.n")
+        self.session, self.keys, self.scenario, self.vcfg, self.opts = (
+            session, keys, scenario, vehicles, opts)
+        self.log = log or sys.stderr
+        self.n = scenario.swarm.n
+        self.duration = opts.duration_s or scenario.timing.duration_s
+        self.vehicles: dict[int, Vehicle] = {}
+        self.by_rb = vehicles.by_rigid_body()
+        self.phase = FlightPhase.WAITING
+        self.phase_lock = threading.Lock()
+        self.c: Counter[str] = Counter()
+        self.drops = wire.DropCounter()
+        self.arrivals: OrderedDict[int, int] = OrderedDict()
+        self.latencies_ns: list[int] = []
+        self.t_first: float | None = None
+        self.t_now = 0.0
+        self.t0: float | None = None
+        """mocap time at the start of the mission [s]"""
+        self.t_land: float | None = None
+        self.hover_since: float | None = None
+        self.referee: Referee | None = None
+        self.agents_alive: set[int] = set()
+        self.done = threading.Event()
+        self.server = PoseServer(session, keys, "gs")
+        self._tq: queue.SimpleQueue = queue.SimpleQueue()
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._stop = threading.Event()
+        self.mocap: MocapClient | None = None
+        self._subs: list = []
+        self._token = None
+        self._threads: list[threading.Thread] = []
+        self.last_telemetry_error = ""
+
+    # ---- start-up -------------------------------------------------------------------------------
+    def open(self) -> None:
+        """Open every serial link (waiting for READY), configure failsafe values, start mocap,
+        subscribe to commands and agents, announce `alive/gs/0`."""
+        s = self.vcfg.serial
+        for spec in sorted(self.vcfg.vehicles, key=lambda v: v.id):
+            link = SerialLink(spec.serial, s.baud, spec.id, on_status=self._on_status)
+            link.open(s.ready_timeout_s)
+            link.config(sticks.failsafe_channels(spec.sticks))
+            self.vehicles[spec.id] = Vehicle(spec, link, self.vcfg.mocap.velocity_filter,
+                                             max(0.1, 4 * self.vcfg.mocap.timeout_s))
+            print(f"ground-station: vehicle {spec.id} ({spec.name or spec.serial}) ready on "
+                  f"{spec.serial}", file=self.log, flush=True)
+        t = threading.Thread(target=self._telemetry_loop, daemon=True, name="gs-telemetry")
+        t.start()
+        self._threads.append(t)
+        self._subs.append(self.session.declare_subscriber(
+            self.keys.cmd_all(), zenoh.handlers.Callback(self._on_cmd, indirect=False)))
+        self._subs.append(self.session.liveliness().declare_subscriber(
+            self.keys.alive_role("agent"),
+            zenoh.handlers.Callback(self._on_alive, indirect=False), history=True))
+        self.mocap = MocapClient(self.vcfg.mocap, self._on_frame)
+        self.mocap.start()
+        self._token = self.session.liveliness().declare_token(self.keys.alive("gs", 0))
+
+    # ---- Zenoh callbacks ------------------------------------------------------------------------
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        try:
+            gid = int(str(sample.key_expr).rsplit("/", 1)[1])
+        except ValueError:
+            return
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.agents_alive.add(gid)
+        else:
+            self.agents_alive.discard(gid)
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        cmd = self.drops.decode_or_count("cmd", sample.payload.to_bytes())
+        if cmd is None:
+            return
+        v = self.vehicles.get(cmd.id)
+        if v is None or str(sample.key_expr) != self.keys.cmd(cmd.id):
+            self.drops.count("wrong_id", "cmd", f"command of {cmd.id} on {sample.key_expr}")
+            return
+        with v.lock:
+            v.cmd, v.cmd_rx = cmd, time.monotonic()
+        if self.phase is FlightPhase.MISSION and not self.opts.bypass_agents:
+            self._command(v, cmd)
+
+    def _on_status(self, vid: int, f, now: float) -> None:
+        self._tq.put(("tele", "arduino", vid, -1, {"seq": f.seq, "flags": int(f.flags),
+                                                   "failsafe": bool(f.flags & 1),
+                                                   "armed": bool(f.flags & 2),
+                                                   "drops": f.arduino_drops}))
+
+    # ---- the command path -----------------------------------------------------------------------
+    def _send(self, v: Vehicle, channels, why: str, frame: int, extra: dict | None = None
+              ) -> int | None:
+        """Write a channels frame (v.lock held); telemetry; returns perf_counter_ns after it."""
+        try:
+            seq, raw, t_write = v.link.channels(channels)
+        except HardwareError as exc:
+            self.c["serial_errors"] += 1
+            self._tq.put(("event", "serial_error", {"vid": v.spec.id, "error": str(exc)}))
+            return None
+        v.last_write, v.last_channels = time.monotonic(), tuple(channels)
+        data = {"seq": seq, "bytes": raw.hex(), "channels": list(channels), "why": why}
+        if extra:
+            data.update(extra)
+        self._tq.put(("tele", "serial", v.spec.id, frame, data))
+        return t_write
+
+    def _set_failsafe(self, v: Vehicle, reason: str | None) -> None:
+        """(v.lock held) Enter or leave the host failsafe; an Event on every change."""
+        if reason == v.failsafe:
+            return
+        was, v.failsafe = v.failsafe, reason
+        self.c["failsafe_events"] += 1
+        self._tq.put(("event", "failsafe", {"vid": v.spec.id, "on": reason is not None,
+                                            "reason": reason or was}))
+
+    def _fresh_pose(self, v: Vehicle, now: float) -> Pose | None:
+        p = v.pose
+        if p is None or not p.valid or now - v.pose_rx > self.vcfg.mocap.timeout_s:
+            return None
+        return p
+
+    def _command(self, v: Vehicle, cmd: wire.Command) -> None:
+        now = time.monotonic()
+        with v.lock:
+            pose = self._fresh_pose(v, now)
+            if pose is None:
+                self._set_failsafe(v, "mocap")
+                self._send(v, sticks.failsafe_channels(v.cfg), "failsafe:mocap", cmd.tick)
+                return
+            self._set_failsafe(v, None)
+            dt = max(0.0, pose.t - v.alt_t) if v.alt_t is not None else 0.0
+            st = sticks.mix(v.cfg, np.asarray(cmd.acc), pose.yaw, pose.z, pose.vz, v.alt, dt)
+            v.alt, v.alt_t = st.alt, pose.t
+            arrival = self.arrivals.get(cmd.tick)
+            t_write = self._send(v, st.channels, "command", cmd.tick,
+                                 {"cmd_tick": cmd.tick, "acc": list(cmd.acc)})
+        if t_write is not None and arrival is not None:
+            lat = t_write - arrival
+            self.latencies_ns.append(lat)
+            if len(self.latencies_ns) > 200_000:
+                del self.latencies_ns[:100_000]
+            self._tq.put(("tele", "sticks", v.spec.id, cmd.tick, {
+                "acc": list(cmd.acc), "roll": st.roll, "pitch": st.pitch,
+                "channels": list(st.channels), "latency_ms": lat / 1e6}))
+
+    def _hold(self, v: Vehicle, pose: Pose, z_des: float | None, frame: int) -> None:
+        """(v.lock held) Position and altitude hold (takeoff, landing)."""
+        if v.hold is None:
+            v.hold = np.array(pose.pos)
+        acc = -HOLD_KP * (np.array(pose.pos) - v.hold) - HOLD_KD * np.array(pose.vel)
+        norm = float(np.hypot(*acc))
+        if norm > HOLD_MAX:
+            acc *= HOLD_MAX / norm
+        cfg = v.cfg
+        if z_des is not None:
+            cfg = dataclasses.replace(cfg, altitude=dataclasses.replace(cfg.altitude,
+                                                                        z_des=z_des))
+        dt = max(0.0, pose.t - v.alt_t) if v.alt_t is not None else 0.0
+        st = sticks.mix(cfg, acc, pose.yaw, pose.z, pose.vz, v.alt, dt)
+        v.alt, v.alt_t = st.alt, pose.t
+        self._send(v, st.channels, self.phase.value, frame)
+
+    # ---- mocap frames ---------------------------------------------------------------------------
+    def _on_frame(self, frame: FrameOfData, t_arrival: int) -> None:
+        now = time.monotonic()
+        self.arrivals[frame.frame] = t_arrival
+        while len(self.arrivals) > 512:
+            self.arrivals.popitem(last=False)
+        if self.t_first is None:
+            self.t_first = frame.timestamp
+        t = frame.timestamp - self.t_first
+        self.t_now = t
+        m = self.vcfg.mocap
+        seen = {}
+        for rb in frame.rigid_bodies:
+            spec = self.by_rb.get(rb.id)
+            if spec is not None:
+                seen[spec.id] = rb
+        ids, kinds, pos, vel, valid = [], [], [], [], []
+        for gid, v in self.vehicles.items():
+            rb = seen.get(gid)
+            with v.lock:
+                if rb is None:
+                    pose = v.tracker.missing()
+                else:
+                    xyz = to_world(rb.pos, m.axis, m.origin)
+                    yaw = yaw_of(rb.quat, m.axis, math.radians(v.spec.yaw_offset_deg))
+                    pose = v.tracker.update(t, frame.frame, xyz, yaw, rb.valid)
+                    if pose.valid:
+                        v.pose_rx = now
+            if pose is None:
+                continue
+            ids.append(gid)
+            kinds.append(int(Kind.GUARDIAN))
+            pos.append(pose.pos)
+            vel.append(pose.vel)
+            valid.append(pose.valid)
+        phase = self.phase
+        mission_t = t - self.t0 if self.t0 is not None else None
+        if phase is FlightPhase.MISSION and self.opts.intruder and self.referee is not None:
+            r_t, v_t = self.referee.intruder(mission_t)
+            ids.append(INTRUDER_ID)
+            kinds.append(int(Kind.INTRUDER))
+            pos.append(tuple(r_t))
+            vel.append(tuple(v_t))
+            valid.append(True)
+        self._publish_poses(frame.frame, t, ids, kinds, pos, vel, valid)
+        self.c["frames"] += 1
+        if phase is FlightPhase.MISSION and self.opts.bypass_agents:
+            for gid, v in self.vehicles.items():
+                self._command(v, _zero_command(gid, frame.frame, t))
+        elif phase in (FlightPhase.TAKEOFF, FlightPhase.LANDING):
+            z_des = None
+            if phase is FlightPhase.LANDING:
+                z_des = max(0.0, self._z_des() - LAND_RATE * (t - (self.t_land or t)))
+            for v in self.vehicles.values():
+                with v.lock:
+                    pose = self._fresh_pose(v, now)
+                    if pose is not None:
+                        self._hold(v, pose, z_des, frame.frame)
+        if phase is FlightPhase.MISSION and self.referee is not None:
+            self._referee(mission_t, frame.frame)
+        lat = frame.software_latency_s(self.mocap.server_info.clock_hz
+                                       if self.mocap and self.mocap.server_info else 0)
+        for gid, v in self.vehicles.items():
+            p = v.pose
+            if p is not None:
+                self._tq.put(("tele", "natnet", gid, frame.frame, {
+                    "t": t, "pos": list(p.pos), "vel": list(p.vel), "z": p.z, "yaw": p.yaw,
+                    "valid": p.valid, "rigid_body": v.spec.rigid_body,
+                    "motive_latency_ms": None if lat is None else lat * 1e3}))
+
+    def _publish_poses(self, tick, t, ids, kinds, pos, vel, valid) -> None:
+        if not ids:
+            return
+        pos_a = np.asarray(pos, dtype=float).reshape(-1, 2)
+        vel_a = np.asarray(vel, dtype=float).reshape(-1, 2)
+        cells = wire.cells_of(pos_a, self.scenario.cell_size)
+        ids_a, kinds_a, valid_a = np.asarray(ids), np.asarray(kinds), np.asarray(valid)
+        out = []
+        for cx, cy in sorted({(int(a), int(b)) for a, b in cells}):
+            idx = np.flatnonzero((cells[:, 0] == cx) & (cells[:, 1] == cy))
+            idx = idx[np.argsort(ids_a[idx])]
+            out.append(wire.PoseCell.build("gs", tick, t, (cx, cy), ids_a[idx], kinds_a[idx],
+                                           pos_a[idx], vel_a[idx], valid_a[idx]))
+        live = [int(i) for i, ok in zip(ids, valid, strict=True) if ok and i != INTRUDER_ID]
+        self.server.publish(tick, t, out, live)
+
+    def _z_des(self) -> float:
+        return min(v.cfg.altitude.z_des for v in self.vehicles.values())
+
+    def _referee(self, t: float, frame: int) -> None:
+        ref = self.referee
+        pos = np.zeros((self.n, 2))
+        vel = np.zeros((self.n, 2))
+        valid = np.zeros(self.n, dtype=bool)
+        chasing = np.zeros(self.n, dtype=bool)
+        for gid, v in self.vehicles.items():
+            p, cmd = v.pose, v.cmd
+            if p is not None:
+                pos[gid], vel[gid], valid[gid] = p.pos, p.vel, p.valid
+            if cmd is not None and cmd.phase == Phase.PURSUIT and cmd.target == INTRUDER_ID:
+                chasing[gid] = True
+        for ev in ref.update(t, pos, vel, valid, chasing):
+            self._tq.put(("event", ev.kind, dict(ev.data, frame=frame)))
+
+    # ---- phases ---------------------------------------------------------------------------------
+    def _start_mission(self) -> None:
+        t0 = self.t_now
+        pos0 = np.array([self.vehicles[i].pose.pos for i in range(self.n)])
+        aim = pos0 if self.scenario.intruder.aim is Aim.GUARDIAN else None
+        r0, v = draw_intruder(self.scenario, self.opts.seed, aim)
+        self.referee = Referee(self.scenario, r0, v)
+        self.t0 = t0
+        with self.phase_lock:
+            self.phase = FlightPhase.MISSION
+        self._tq.put(("event", "run_start", {
+            "agents": self.n, "seed": self.opts.seed, "t0": t0, "src": "gs",
+            "intruder": self.opts.intruder, "intruder_r0": list(map(float, r0)),
+            "intruder_v": list(map(float, v)), "duration_s": self.duration}))
+        print(f"ground-station: mission started at mocap t = {t0:.2f} s for {self.duration:g} s",
+              file=self.log, flush=True)
+
+    def _all_hovering(self, now: float) -> bool:
+        for v in self.vehicles.values():
+            p = self._fresh_pose(v, now)
+            if p is None or abs(p.z - v.cfg.altitude.z_des) > HOVER_TOL_M or abs(p.vz) > HOVER_VZ:
+                return False
+        return True
+
+    def _all_landed(self, now: float) -> bool:
+        return all((p := v.pose) is None or p.z < LANDED_Z for v in self.vehicles.values())
+
+    def _arm_all(self, armed: bool) -> None:
+        for v in self.vehicles.values():
+            with v.lock:
+                try:
+                    v.link.arm(armed)
+                except HardwareError:
+                    self.c["serial_errors"] += 1
+
+    def _step_phase(self, now: float, t_phase: float) -> float:
+        """Advance the flight phase; returns the (possibly new) phase start time."""
+        ph = self.phase
+        if ph is FlightPhase.WAITING:
+            tracked = all(self._fresh_pose(v, now) for v in self.vehicles.values())
+            agents = (not self.opts.wait_agents or self.opts.bypass_agents
+                      or set(range(self.n)) <= self.agents_alive)
+            if tracked and agents:
+                for v in self.vehicles.values():
+                    with v.lock:
+                        v.hold = np.array(v.pose.pos)
+                        self._set_failsafe(v, None)
+                self._arm_all(True)
+                if self.opts.takeoff:
+                    with self.phase_lock:
+                        self.phase = FlightPhase.TAKEOFF
+                    print("ground-station: armed, taking off", file=self.log, flush=True)
+                else:
+                    self._start_mission()
+                return now
+        elif ph is FlightPhase.TAKEOFF:
+            if self._all_hovering(now):
+                self.hover_since = self.hover_since or now
+                if now - self.hover_since >= HOVER_HOLD_S:
+                    self._start_mission()
+                    return now
+            else:
+                self.hover_since = None
+            if now - t_phase > self.opts.takeoff_timeout_s:
+                print("ground-station: takeoff timed out: landing", file=self.log, flush=True)
+                self.land("takeoff_timeout")
+                return now
+        elif ph is FlightPhase.MISSION:
+            if self.t0 is not None and self.t_now - self.t0 >= self.duration:
+                self.land("mission_end")
+                return now
+        elif ph is FlightPhase.LANDING:
+            if self._all_landed(now) or now - t_phase > LAND_TIMEOUT_S:
+                for v in self.vehicles.values():
+                    with v.lock:
+                        self._send(v, sticks.hold_channels(v.cfg, v.cfg.thro.min_us), "cut", -1)
+                self._arm_all(False)
+                with self.phase_lock:
+                    self.phase = FlightPhase.DONE
+                self.done.set()
+        return t_phase
+
+    def land(self, reason: str) -> None:
+        """End the mission (run_end stops the agents) and descend."""
+        with self.phase_lock:
+            was = self.phase
+            if was in (FlightPhase.LANDING, FlightPhase.DONE):
+                return
+            self.phase = FlightPhase.DONE if was is FlightPhase.WAITING else FlightPhase.LANDING
+            self.t_land = self.t_now
+        self._tq.put(("event", "run_end", self.summary(reason)))
+        if was is FlightPhase.WAITING:  # nothing flies: nothing to land
+            self._arm_all(False)
+            self.done.set()
+
+    def _watchdog(self, now: float) -> None:
+        ph = self.phase
+        period = 1.0 / self.vcfg.serial.keepalive_hz
+        for v in self.vehicles.values():
+            with v.lock:
+                if ph in (FlightPhase.WAITING, FlightPhase.DONE):
+                    if now - v.last_write >= period:
+                        self._send(v, sticks.failsafe_channels(v.cfg), ph.value, -1)
+                    continue
+                pose_ok = self._fresh_pose(v, now) is not None
+                cmd_ok = now - v.cmd_rx <= self.vcfg.serial.command_timeout_s
+                reason = None if pose_ok else "mocap"
+                if ph is FlightPhase.MISSION and not self.opts.bypass_agents and not cmd_ok:
+                    reason = reason or "command"
+                if reason is not None:
+                    self._set_failsafe(v, reason)
+                    if now - v.last_write >= period or v.last_channels != \
+                            sticks.failsafe_channels(v.cfg):
+                        self._send(v, sticks.failsafe_channels(v.cfg), f"failsafe:{reason}", -1)
+                elif now - v.last_write >= period:
+                    self._send(v, v.last_channels, "repeat", -1)
+
+    def run(self) -> dict[str, Any]:
+        """Fly until DONE or `stop()`; returns the summary."""
+        period = 1.0 / self.vcfg.serial.keepalive_hz
+        t_phase = time.monotonic()
+        while not self._stop.is_set() and not self.done.is_set():
+            now = time.monotonic()
+            t_phase = self._step_phase(now, t_phase)
+            self._watchdog(now)
+            self._stop.wait(period / 2)
+        return self.summary("done" if self.done.is_set() else "stopped")
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    # ---- telemetry ------------------------------------------------------------------------------
+    def _pub(self, key: str) -> zenoh.Publisher:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(key, congestion_control=BLOCK)
+            self._pubs[key] = pub
+        return pub
+
+    def _telemetry_loop(self) -> None:
+        while True:
+            item = self._tq.get()
+            if item is None:
+                return
+            try:
+                if item[0] == "tele":
+                    _, topic, vid, frame, data = item
+                    msg = wire.GsTelemetry(topic=topic, vid=vid, frame=frame, data=data)
+                    self._pub(self.keys.gs(topic, vid)).put(wire.encode(msg))
+                else:
+                    _, kind, data = item
+                    t = self.t_now - (self.t0 or 0.0)
+                    ev = wire.Event(kind=kind, tick=int(data.get("frame", -1)), t=t, src="gs",
+                                    data=_plain(data))
+                    self._pub(self.keys.event(kind)).put(wire.encode(ev))
+                    if kind in ("capture", "failsafe", "run_end", "serial_error"):
+                        shown = {k: v for k, v in data.items() if k != "latency_ms"}
+                        if kind == "run_end":
+                            shown = {k: shown.get(k) for k in ("captured", "capturer",
+                                                                "t_capture_s", "reason")}
+                        print(f"ground-station: t = {t:.2f} s: {kind} {shown}", file=self.log,
+                              flush=True)
+                self.c["telemetry"] += 1
+            except Exception as exc:  # never let telemetry take the station down
+                self.c["telemetry_errors"] += 1
+                self.last_telemetry_error = str(exc)
+
+    # ---- summary --------------------------------------------------------------------------------
+    def latency(self) -> dict[str, float | int | None]:
+        lat = np.asarray(self.latencies_ns, dtype=float) / 1e6
+        if lat.size == 0:
+            return {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
+        return {"n": int(lat.size), "p50_ms": float(np.percentile(lat, 50)),
+                "p99_ms": float(np.percentile(lat, 99)), "max_ms": float(lat.max())}
+
+    def summary(self, reason: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {"reason": reason, "phase": self.phase.value,
+                               "mission_started": self.t0 is not None}
+        if self.referee is not None:
+            out.update(self.referee.summary())
+        out["latency"] = self.latency()
+        out["natnet"] = dict(self.mocap.counts) if self.mocap else {}
+        out["serial"] = {v.spec.id: dataclasses.asdict(v.link.counts)
+                         for v in self.vehicles.values()}
+        out["arduino_drops"] = {v.spec.id: v.link.last_status.arduino_drops
+                                if v.link.last_status else None
+                                for v in self.vehicles.values()}
+        out["station"] = dict(self.c)
+        out["dropped"] = dict(self.drops.counts)
+        out["published"] = dict(self.server.published)
+        return out
+
+    def close(self) -> None:
+        self._stop.set()
+        if self.mocap is not None:
+            self.mocap.stop()
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
+        if self._token is not None:
+            self._token.undeclare()
+        self._tq.put(None)
+        for t in self._threads:
+            t.join(2.0)
+        for v in self.vehicles.values():
+            v.link.close()
+        self.server.close()
+
+
+def _zero_command(gid: int, tick: int, t: float) -> wire.Command:
+    return wire.Command(id=gid, tick=tick, t=t, acc=(0.0, 0.0), phase=int(Phase.SWARMING),
+                        target=None, inputs=(), known_in=(), target_in=None, param_seq=0,
+                        h_des=None)
+
+
+def _plain(x):
+    """msgpack-safe copy (numpy scalars, tuples, int keys)."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x

@@ -1,0 +1,109 @@
+"""`mosquito ground-station`: load and check everything, open the links, fly, land, summarise.
+
+Zenoh: with `--connect` the station is a client of that router (`mosquito router`, or the HIL
+launcher's); with only `--listen` it hosts the router itself, so agents on the vehicles'
+computers can `--connect` to it. The first SIGINT ends the mission and lands (run_end stops the
+agents); a second one disarms and exits at once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import signal
+import sys
+
+from agent.errors import ConfigError, TransportError
+
+
+def _vehicles(args):
+    from ground_station.vehicles import MocapTransport, load_vehicles, validate
+
+    cfg = load_vehicles(args.vehicles)
+    if args.serial:
+        cfg = cfg.with_serial(args.serial)
+    m = cfg.mocap
+    changes = {}
+    if args.natnet_server:
+        changes["server"] = args.natnet_server
+    if args.local:
+        changes["local"] = args.local
+    if args.multicast:
+        changes["transport"] = MocapTransport.MULTICAST
+    if args.unicast:
+        changes["transport"] = MocapTransport.UNICAST
+    if args.command_port is not None:
+        changes["command_port"] = args.command_port
+    if args.data_port is not None:
+        changes["data_port"] = args.data_port
+    cfg = dataclasses.replace(cfg, mocap=dataclasses.replace(m, **changes))
+    validate(cfg)
+    return cfg
+
+
+def format_summary(s: dict) -> str:
+    lat = s["latency"]
+    lines = [f"ground-station: {s['reason']} (phase {s['phase']})"]
+    if s.get("mission_started"):
+        lines.append(f"  captured: {s.get('captured')} by {s.get('capturer')} at "
+                     f"{s.get('t_capture_s')} s; closest approach {s.get('closest_approach_m')} m")
+        lines.append(f"  swarm: mean speed {s.get('mean_speed_mps', 0):.2f} m/s, max radius "
+                     f"{s.get('max_radius_m', 0):.2f} m")
+    if lat["n"]:
+        lines.append(f"  latency NatNet -> serial: p50 {lat['p50_ms']:.3f} ms, p99 "
+                     f"{lat['p99_ms']:.3f} ms over {lat['n']} commands")
+    lines.append(f"  natnet: {s['natnet']}")
+    lines.append(f"  failsafe events: {s['station'].get('failsafe_events', 0)}")
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    from agent import wire
+    from agent.config import load_scenario
+    from agent.transport import make_config, open_session
+    from ground_station.station import Station, StationOptions
+
+    sys.setswitchinterval(0.0005)  # the command path must not wait 5 ms for the GIL
+    vcfg = _vehicles(args)
+    scenario = load_scenario(args.scenario or vcfg.scenario or "testbed",
+                             {"seed": args.seed} if args.seed is not None else {})
+    if args.duration is not None and args.duration <= 0:
+        raise ConfigError(f"--duration {args.duration} must be > 0")
+    keys = wire.Keys(args.swarm)
+    if args.connect:
+        conf = make_config("client", args.connect, [], args.zenoh_config)
+    elif args.listen:
+        conf = make_config("router", [], args.listen, args.zenoh_config)
+    else:
+        raise TransportError("give --connect tcp/HOST:PORT (a router) or --listen "
+                             "tcp/IP:PORT (host the router here)")
+    opts = StationOptions(seed=scenario.seed, intruder=not args.no_intruder,
+                          duration_s=args.duration, takeoff=not args.no_takeoff,
+                          takeoff_timeout_s=args.takeoff_timeout,
+                          wait_agents=not args.no_wait_agents, bypass_agents=args.bypass_agents)
+    session = open_session(conf)
+    station = None
+    try:
+        station = Station(session, keys, scenario, vcfg, opts)
+        interrupts = []
+
+        def on_signal(*_):
+            interrupts.append(1)
+            if len(interrupts) == 1:
+                station.land("interrupted")
+            else:
+                station.stop()
+
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        station.open()
+        print(f"ground-station: swarm {args.swarm}, {len(vcfg.vehicles)} vehicles, NatNet "
+              f"{vcfg.mocap.transport.value} from {vcfg.mocap.server}; waiting for tracking "
+              "and agents", file=sys.stderr, flush=True)
+        summary = station.run()
+        print(json.dumps(summary) if args.json else format_summary(summary), flush=True)
+    finally:
+        if station is not None:
+            station.close()
+        session.close()
+    return 0
