@@ -233,6 +233,10 @@ class World:
                 cmds, lost = self._collect_realtime(self.t_start + (k + 1) * m.dt)
             else:
                 cmds, lost = self._collect_lockstep()
+            if self.stopping:  # interrupted: do not step on a partial set of commands
+                for ev in events + lost:
+                    self.publish_event(ev)
+                break
             pursuit = {i: c.target for i, c in cmds.items() if c.phase == Phase.PURSUIT}
             events += lost
             events += m.step({i: c.acc for i, c in cmds.items()}, pursuit)
