@@ -86,14 +86,25 @@ def _track(path: str | Path) -> tuple[_Track, object]:
     return _Track(t, ids, intruder, pos, phase, captures), run.scenario
 
 
-def _limits(tr: _Track, rho_a: float) -> tuple[float, float, float, float]:
-    """A square view around the guardians' whole run (and O), with a margin of rho_a."""
-    g = tr.pos[:, ~tr.intruder].reshape(-1, 2)
+def _limits(tr: _Track, rho_a: float, t0: float | None = None, t1: float | None = None
+            ) -> tuple[float, float, float, float]:
+    """A square view around the guardians (and O) over [t0, t1], with a margin of rho_a."""
+    k0 = 0 if t0 is None else int(np.searchsorted(tr.t, t0 - 1e-9))
+    k1 = len(tr.t) if t1 is None else int(np.searchsorted(tr.t, t1 + 1e-9))
+    g = tr.pos[k0:max(k1, k0 + 1), ~tr.intruder].reshape(-1, 2)
     g = g[np.all(np.isfinite(g), axis=1)]
     pts = np.vstack([g, np.zeros((1, 2))])
     lo, hi = pts.min(axis=0) - rho_a, pts.max(axis=0) + rho_a
     c, half = (lo + hi) / 2, float(np.max(hi - lo)) / 2
     return c[0] - half, c[0] + half, c[1] - half, c[1] + half
+
+
+def _grid_step(width: float) -> float:
+    """A round grid spacing giving about 3 to 8 lines across `width` [m]."""
+    for step in (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0):
+        if width / step <= 8:
+            return step
+    return 100.0
 
 
 def _writer(out: Path, fps: float):
@@ -139,17 +150,25 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
     n_frames = max(1, int(math.floor((t1 - t0) * fps / speed)) + 1)
     dpi = 100
     fig = plt.figure(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
-    ax = fig.add_axes((0.0, 0.0, 1.0, 0.93))
-    x0, x1, y0, y1 = _limits(tr, style.rho_a)
+    ax = fig.add_axes((0.035, 0.0, 0.93, 0.93))  # square: equal aspect fills it exactly
+    x0, x1, y0, y1 = _limits(tr, style.rho_a, t0, t1)
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.plot([0], [0], marker="P", ms=9, color=PROTECTED_COLOUR, ls="none", zorder=3)
-    title = fig.text(0.02, 0.955, "", fontsize=9, family="monospace")
+    step = _grid_step(x1 - x0)
+    ax.set_xticks(np.arange(math.ceil(x0 / step), math.floor(x1 / step) + 1) * step)
+    ax.set_yticks(np.arange(math.ceil(y0 / step), math.floor(y1 / step) + 1) * step)
+    ax.tick_params(length=0, labelbottom=False, labelleft=False)
+    ax.grid(True, color=(0.9, 0.9, 0.9), lw=0.6, zorder=0)
+    font = 9.0 * size_px / 480
+    ax.text(0.98, 0.015, f"grid {step:g} m", transform=ax.transAxes, ha="right",
+            fontsize=0.85 * font, color=(0.5, 0.5, 0.5))
+    ax.plot([0], [0], marker="P", ms=9 * size_px / 480, color=PROTECTED_COLOUR, ls="none",
+            zorder=3)
+    title = fig.text(0.02, 0.955, "", fontsize=font, family="monospace")
     trails = [ax.plot([], [], lw=1.2, alpha=0.7, zorder=1)[0] for _ in tr.ids]
-    bodies = ax.scatter(np.zeros(len(tr.ids)), np.zeros(len(tr.ids)), s=36, zorder=4)
+    dot = max(20.0, 36 * (size_px / 480) ** 2)  # marker area [pt^2]
+    bodies = ax.scatter(np.zeros(len(tr.ids)), np.zeros(len(tr.ids)), s=dot, zorder=4)
     rings = []
     for _ in range(4):
         rp = Circle((0, 0), style.rho_p, fill=False, lw=0.8, ec=PHASE_COLOURS[Phase.PURSUIT])
@@ -193,8 +212,8 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
             stars.set_offsets(np.array([(c[1], c[2]) for c in done]) if done
                               else np.zeros((0, 2)))
             n_p = int(np.sum(tr.phase[k] == Phase.PURSUIT))
-            cap = f"  captured by {done[0][3]} at {done[0][0]:.1f} s" if done else ""
-            title.set_text(f"t = {tr.t[k]:5.2f} s  pursuing: {n_p}{cap}")
+            cap = f"  capture: {done[0][3]} at {done[0][0]:.1f} s" if done else ""
+            title.set_text(f"t={tr.t[k]:5.2f} s  pursuing {n_p}{cap}")
             fig.canvas.draw()
             img = np.asarray(fig.canvas.buffer_rgba())[..., :3]
             writer.append_data(img)

@@ -104,7 +104,8 @@ def _ring(radius: float, n: int = 64) -> list[fm.Point3]:
 
 @dataclass
 class _Trail:
-    points: deque = field(default_factory=deque)  # (t, Point3), one per trail_step_s
+    times: deque = field(default_factory=deque)  # [s], one per trail_step_s
+    points: deque = field(default_factory=deque)  # the Point3 of each time
     last_t: float = -math.inf
 
 
@@ -128,26 +129,32 @@ class SceneRenderer:
         self._white = _colour((1.0, 1.0, 1.0), 0.9)
         self._rho_p_c, self._rho_a_c = _colour(RHO_P_COLOUR, 0.9), _colour(RHO_A_COLOUR, 0.7)
         self._protected = self._protected_point()
+        self._kv_phase = {k: fm.KeyValuePair(key="phase", value=v) for k, v in PHASE_NAMES.items()}
+        self._kv_intruder = fm.KeyValuePair(key="phase", value="intruder")
 
     # ---- trails (every frame) ------------------------------------------------------------
     def observe(self, frame: Frame) -> None:
         s = self.style
+        t = frame.t
         for i, (x, y) in zip(frame.ids.tolist(), frame.pos.tolist(), strict=True):
             tr = self._trails.get(i)
             if tr is None:
                 tr = self._trails[i] = _Trail()
-            if frame.t < tr.last_t:  # time went back (replay loop): start afresh
+            if t < tr.last_t:  # time went back (replay loop): start afresh
+                tr.times.clear()
                 tr.points.clear()
                 tr.last_t = -math.inf
-            if frame.t - tr.last_t >= s.trail_step_s - 1e-9:
-                tr.points.append((frame.t, fm.Point3(x=x, y=y, z=0.0)))
-                tr.last_t = frame.t
-            while tr.points and tr.points[0][0] < frame.t - s.trail_s - 1e-9:
+            if t - tr.last_t >= s.trail_step_s - 1e-9:
+                tr.times.append(t)
+                tr.points.append(fm.Point3(x=x, y=y, z=0.0))
+                tr.last_t = t
+            while tr.times and tr.times[0] < t - s.trail_s - 1e-9:
+                tr.times.popleft()
                 tr.points.popleft()
 
     def _trail_points(self, gid: int, x: float, y: float) -> list[fm.Point3]:
         tr = self._trails.get(gid)
-        pts = [p for _, p in tr.points] if tr else []
+        pts = list(tr.points) if tr else []
         pts.append(fm.Point3(x=x, y=y, z=0.0))
         return pts
 
@@ -155,11 +162,14 @@ class SceneRenderer:
     def scene(self, frame: Frame) -> fm.SceneUpdate:
         s = self.style
         ts = timestamp(frame.log_time)
+        tick = fm.KeyValuePair(key="tick", value=str(frame.tick))
         ents = [self._protected_entity(ts)]
-        for j, gid in enumerate(frame.ids.tolist()):
-            x, y = frame.pos[j].tolist()
-            vx, vy = frame.vel[j].tolist()
-            ph = int(frame.phase[j])
+        d = s.body_diameter
+        arrow_kw = {"shaft_diameter": 0.2 * d, "head_length": 0.4 * d, "head_diameter": 0.45 * d}
+        strip, loop = fm.LinePrimitiveLineType.LineStrip, fm.LinePrimitiveLineType.LineLoop
+        for gid, ph, tgt, (x, y), (vx, vy) in zip(
+                frame.ids.tolist(), frame.phase.tolist(), frame.target.tolist(),
+                frame.pos.tolist(), frame.vel.tolist(), strict=True):
             intruder = ph < 0
             pose = fm.Pose(position=fm.Vector3(x=x, y=y, z=0.0), orientation=self._identity)
             colour = self._intruder_c if intruder else self._phase_c.get(ph, self._white)
@@ -169,29 +179,27 @@ class SceneRenderer:
                 arrows.append(fm.ArrowPrimitive(
                     pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=0.0),
                                  orientation=_yaw_quat(vx, vy)),
-                    shaft_length=speed * s.arrow_s, shaft_diameter=0.2 * s.body_diameter,
-                    head_length=0.4 * s.body_diameter, head_diameter=0.45 * s.body_diameter,
-                    color=colour))
+                    shaft_length=speed * s.arrow_s, color=colour, **arrow_kw))
             trail_c = self._intruder_trail_c if intruder else self._trail_c.get(ph, self._white)
-            lines = [fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, pose=self._origin,
-                                      thickness=0.02, scale_invariant=False,
+            lines = [fm.LinePrimitive(type=strip, pose=self._origin, thickness=0.02,
                                       points=self._trail_points(gid, x, y), color=trail_c)]
-            if ph == Phase.PURSUIT:
-                for ring, c in ((self._ring_p, self._rho_p_c), (self._ring_a, self._rho_a_c)):
-                    lines.append(fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineLoop,
-                                                  pose=pose, thickness=0.015, points=ring,
-                                                  color=c))
-            name = f"intruder/{gid}" if intruder else f"guardian/{gid}"
-            label = "intruder" if intruder else PHASE_NAMES.get(ph, str(ph))
-            meta = [fm.KeyValuePair(key="phase", value=label),
-                    fm.KeyValuePair(key="tick", value=str(frame.tick))]
-            if not intruder and frame.target[j] >= 0:
-                meta.append(fm.KeyValuePair(key="target", value=str(int(frame.target[j]))))
+            if ph == Phase.PURSUIT:  # the ranges of (A2) around a pursuer
+                lines.append(fm.LinePrimitive(type=loop, pose=pose, thickness=0.015,
+                                              points=self._ring_p, color=self._rho_p_c))
+                lines.append(fm.LinePrimitive(type=loop, pose=pose, thickness=0.015,
+                                              points=self._ring_a, color=self._rho_a_c))
+            if intruder:
+                name, label, text = f"intruder/{gid}", self._kv_intruder, "T"
+            else:
+                name, text = f"guardian/{gid}", str(gid)
+                label = self._kv_phase.get(ph) or fm.KeyValuePair(key="phase", value=str(ph))
+            meta = [label, tick]
+            if tgt >= 0:
+                meta.append(fm.KeyValuePair(key="target", value=str(tgt)))
             texts = [fm.TextPrimitive(
-                pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=0.8 * s.body_diameter),
-                             orientation=self._identity),
+                pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=0.8 * d), orientation=self._identity),
                 billboard=True, font_size=14.0, scale_invariant=True, color=self._white,
-                text="T" if intruder else str(gid))]
+                text=text)]
             ents.append(fm.SceneEntity(
                 timestamp=ts, frame_id=WORLD, id=name, metadata=meta,
                 spheres=[fm.SpherePrimitive(pose=pose, size=self._intruder_body if intruder

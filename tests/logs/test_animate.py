@@ -28,16 +28,16 @@ def run(tmp_path_factory):
 
 
 def _pixel(x: float, y: float, lim) -> tuple[int, int]:
-    """Image (row, col) of a world point: the axes fill the width and the lower 93 %."""
+    """Image (row, col) of a world point: the axes are the lower, centred 93 % square."""
     x0, x1, y0, y1 = lim
-    col = (x - x0) / (x1 - x0) * SIZE
+    col = (0.035 + (x - x0) / (x1 - x0) * 0.93) * SIZE
     row = SIZE - (y - y0) / (y1 - y0) * 0.93 * SIZE
     return int(round(row)), int(round(col))
 
 
 def _near(img: np.ndarray, rc: tuple[int, int], rgb, tol: float = 0.12) -> bool:
     r, c = rc
-    patch = img[max(0, r - 2): r + 3, max(0, c - 2): c + 3].reshape(-1, 3) / 255.0
+    patch = img[max(0, r - 1): r + 2, max(0, c - 1): c + 2].reshape(-1, 3) / 255.0
     return bool(np.any(np.all(np.abs(patch - np.asarray(rgb)) < tol, axis=1)))
 
 

@@ -1,0 +1,189 @@
+"""Foxglove: does a live viewer slow the lockstep, how fast is the export? Same machine, same run.
+
+Lockstep: the 12-agent fig5 run (`simulator.launcher.run`, joined to a router this script
+hosts), in interleaved repeats of:
+
+- baseline: no viewer;
+- viewer + client: the live viewer (`python -m logs.foxglove_live`) with a Foxglove WebSocket
+  client subscribed to every channel and reading;
+- viewer + stuck client: the viewer with a client that subscribes to every channel and never
+  reads (its socket fills; the SDK drops for it);
+- viewer stopped (with --sigstop): the viewer process SIGSTOPped once the run starts (a stuck
+  process, not just a stuck client): reported, not a goal.
+
+Goal (issue 8): ticks/s with a connected viewer within 5 % of the baseline. Export: a recorded
+12-agent run of 20 s simulated, `logs.foxglove_export.export`; goal >= 20x simulated time.
+
+    .venv/bin/python bench/bench_foxglove.py [--agents 12] [--duration 10] [--repeat 3] [--sigstop]
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from agent.transport import free_tcp_port, make_config, open_session  # noqa: E402
+from logs.foxglove_live import viewer_command, wait_viewer  # noqa: E402
+from simulator.launcher import RunOptions, run  # noqa: E402
+
+
+class Client(threading.Thread):
+    """Subscribes to every advertised channel; reads (counting bytes) or never reads."""
+
+    def __init__(self, port: int, read: bool) -> None:
+        super().__init__(daemon=True)
+        self.port, self.read, self.bytes, self.messages = port, read, 0, 0
+        self.stop = threading.Event()
+        self.ready = threading.Event()
+
+    def run(self) -> None:
+        import socket
+
+        from websockets.sync.client import connect
+
+        sock = socket.create_connection(("127.0.0.1", self.port))
+        if not self.read:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        try:
+            with connect(f"ws://127.0.0.1:{self.port}", sock=sock, max_queue=2,
+                         subprotocols=["foxglove.sdk.v1"]) as ws:
+                subscribed: set[int] = set()
+                t_end = time.monotonic() + 1.0
+                while time.monotonic() < t_end or not subscribed:
+                    try:
+                        msg = ws.recv(timeout=0.2)
+                    except TimeoutError:
+                        continue
+                    if isinstance(msg, str) and '"advertise"' in msg:
+                        new = [c["id"] for c in json.loads(msg)["channels"]
+                               if c["id"] not in subscribed]
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": cid, "channelId": cid} for cid in new]}))
+                        subscribed.update(new)
+                self.ready.set()
+                while not self.stop.is_set():
+                    if not self.read:
+                        self.stop.wait(0.5)
+                        continue
+                    try:
+                        msg = ws.recv(timeout=0.2)
+                    except TimeoutError:
+                        continue
+                    self.messages += 1
+                    self.bytes += len(msg)
+        except Exception:  # the viewer stopped
+            self.ready.set()
+
+
+def one_run(kind: str, n: int, duration: float) -> dict:
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    swarm = f"bfx-{os.getpid()}-{time.monotonic_ns() % 10**9}"
+    router = open_session(make_config("router", listen=[ep]))
+    viewer = client = None
+    out: dict = {}
+    try:
+        if kind != "baseline":
+            port = free_tcp_port()
+            viewer = subprocess.Popen(viewer_command(swarm, [ep], port, scenario="fig5"),
+                                      cwd=ROOT, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.PIPE, start_new_session=True)
+            wait_viewer(router, swarm, timeout=30, proc=viewer)
+            if kind != "viewer stopped":
+                client = Client(port, read=(kind == "viewer + client"))
+                client.start()
+                client.ready.wait(20)
+            else:
+                threading.Timer(2.0, lambda: os.kill(viewer.pid, signal.SIGSTOP)).start()
+        s = run(RunOptions(scenario="fig5", agents=n, seed=1, duration=duration, swarm=swarm,
+                           connect=[ep]), log=io.StringIO())
+        out.update(ticks_per_s=s["ticks_per_s"], ticks=s["ticks"], lost=s["agents_lost"])
+        if client is not None:
+            out["client_messages"] = client.messages
+            out["client_mb"] = round(client.bytes / 1e6, 2)
+    finally:
+        if client is not None:
+            client.stop.set()
+        if viewer is not None:
+            if viewer.poll() is None:
+                os.killpg(viewer.pid, signal.SIGCONT)
+            viewer.send_signal(signal.SIGINT)
+            try:
+                _, err = viewer.communicate(timeout=10)
+                stats = [ln for ln in err.decode().splitlines() if ln.startswith("{")]
+                if stats:
+                    out["viewer"] = json.loads(stats[-1])
+            except subprocess.TimeoutExpired:
+                os.killpg(viewer.pid, signal.SIGKILL)
+        router.close()
+    return out
+
+
+def export_speed(n: int) -> dict:
+    from logs.foxglove_export import export
+
+    with tempfile.TemporaryDirectory() as d:
+        rec = Path(d) / "run.mcap"
+        run(RunOptions(scenario="fig5", agents=n, seed=1, duration=20.0, record=rec),
+            log=io.StringIO())
+        best = None
+        for _ in range(3):
+            s = export(rec, Path(d) / "out.mcap", overwrite=True)
+            if best is None or s.wall_s < best.wall_s:
+                best = s
+        return {"sim_time_s": round(best.sim_time_s, 2), "wall_s": round(best.wall_s, 3),
+                "speedup": round(best.speedup, 1), "frames": best.frames,
+                "messages_in": best.messages_in,
+                "out_mb": round((Path(d) / "out.mcap").stat().st_size / 1e6, 2),
+                "in_mb": round(rec.stat().st_size / 1e6, 2)}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--agents", type=int, default=12)
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--sigstop", action="store_true", help="also a SIGSTOPped viewer")
+    args = ap.parse_args()
+    kinds = ["baseline", "viewer + client", "viewer + stuck client"]
+    if args.sigstop:
+        kinds.append("viewer stopped")
+    rates: dict[str, list[float]] = {k: [] for k in kinds}
+    extra: dict[str, dict] = {}
+    for r in range(args.repeat):
+        for kind in kinds:
+            res = one_run(kind, args.agents, args.duration)
+            rates[kind].append(res["ticks_per_s"])
+            extra[kind] = res
+            print(f"repeat {r + 1}: {kind:22s} {res['ticks_per_s']:7.1f} ticks/s "
+                  f"{json.dumps({k: v for k, v in res.items() if k != 'ticks_per_s'})}",
+                  flush=True)
+    base = statistics.median(rates["baseline"])
+    print(f"\nlockstep, N = {args.agents}, {args.duration:g} s fig5, median of "
+          f"{args.repeat} (interleaved):")
+    print(f"{'':24s}{'ticks/s':>9s}{'ratio':>8s}")
+    for kind in kinds:
+        m = statistics.median(rates[kind])
+        print(f"{kind:24s}{m:9.1f}{m / base:8.3f}")
+    print("goal: viewer + client within 5 % of baseline (ratio >= 0.95)")
+    ex = export_speed(args.agents)
+    print(f"\nexport of a {ex['sim_time_s']} s, {args.agents}-agent run: {ex['wall_s']} s "
+          f"({ex['speedup']}x simulated time; goal >= 20x), {ex['frames']} frames, "
+          f"{ex['in_mb']} MB in, {ex['out_mb']} MB out")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
