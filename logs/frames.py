@@ -4,8 +4,9 @@ Pure (numpy and the standard library, plus the message classes of `agent.wire`):
 export, the live viewer and `mosquito animate` feed it the same samples and so see the same
 frames. A frame is every body of one tick or mocap frame (`PoseCell`s merged), with each
 guardian's phase and target as the agents last reported them (`Command`, `Status`), overridden by
-ground truth (`agent_lost` events: LOST; ground-station failsafe: FAILSAFE), and the h_des in
-force (eq. (16): the agents' provenance, else the last `Param`, else the scenario).
+ground truth (`agent_lost` events: LOST until `agent_rejoined`; the ground station's `failsafe`
+events: FAILSAFE while "on"), and the h_des in force (eq. (16): the agents' provenance, else the
+last `Param`, else the scenario).
 
 Assembly rule. The world publishes tick k's cells, then a `Clock` for tick k that lists the
 occupied cells: the frame is complete (and emitted) when the clock and every cell it lists have
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from agent.perception import Kind, Phase
-from agent.wire import Clock, Command, Event, GsTelemetry, Param, PoseCell, Status
+from agent.wire import Clock, Command, Event, Param, PoseCell, Status
 
 #: event kinds that put a guardian in the LOST or FAILSAFE phase (data names its id)
 LOST_KINDS = frozenset({"agent_lost", "lost"})
@@ -139,9 +140,7 @@ class FrameAssembler:
                 self._set_h_des(msg.value, msg.seq)
             data = {"name": msg.name, "value": msg.value, "seq": msg.seq}
             return [Note(log_time, msg.src, "param", None, None, data)]
-        if isinstance(msg, GsTelemetry):
-            return self._gs(log_time, msg)
-        return []
+        return []  # GsTelemetry (sticks, serial, arduino): not shown
 
     def flush(self) -> list[Frame]:
         """Emit every frame still pending (end of the log)."""
@@ -239,20 +238,11 @@ class FrameAssembler:
                 self._lost.add(gid)
             elif msg.kind in REJOIN_KINDS:
                 self._lost.discard(gid)
-            elif msg.kind in FAILSAFE_KINDS:
-                self._failsafe.add(gid)
+            elif msg.kind in FAILSAFE_KINDS:  # the ground station: {"vid", "on", "reason"}
+                if msg.data.get("on", msg.data.get("active", True)):
+                    self._failsafe.add(gid)
+                else:
+                    self._failsafe.discard(gid)
             elif msg.kind in FAILSAFE_OFF_KINDS:
                 self._failsafe.discard(gid)
         return [Note(log_time, msg.src, msg.kind, msg.t, msg.tick, dict(msg.data))]
-
-    def _gs(self, log_time: int, msg: GsTelemetry) -> list[Frame | Note]:
-        if msg.topic != "failsafe":
-            return []
-        active = bool(msg.data.get("active", msg.data.get("engaged", True)))
-        was = msg.vid in self._failsafe
-        if active == was:
-            return []
-        (self._failsafe.add if active else self._failsafe.discard)(msg.vid)
-        kind = "failsafe" if active else "failsafe_off"
-        data = {"vid": msg.vid, **msg.data}
-        return [Note(log_time, "gs", kind, None, msg.frame, data)]
