@@ -50,7 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "or if nothing could be checked.")
     p.add_argument("path", type=Path)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes for the agents")
+    p.add_argument("--jobs", type=int, default=0,
+                   help="worker processes for the agents (default: one per core, up to 4, for "
+                        "logs of more than 5,000 commands)")
     p.set_defaults(handler=_verify)
 
     p = sub.add_parser("analyze", help="capture, distances, speeds, rates, latency, drops")

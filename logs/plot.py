@@ -65,16 +65,27 @@ def trajectories(ax, s: RunSeries, tail_s: float, at_s: float | None = None) -> 
         ax.plot(*s.pos[k, j], "o", ms=5, color=cmap[n])
         ax.annotate(str(int(s.ids[j])), s.pos[k, j], fontsize=7, xytext=(3, 3),
                     textcoords="offset points")
+    # the view: the guardians' tails (the swarm), not wherever the intruder has flown off to
+    g = s.pos[lo:k + 1][:, s.guardians].reshape(-1, 2)
+    g = g[np.isfinite(g).all(axis=1)]
+    reach = 1.0 if s.scenario is None else s.scenario.perception.rho_a
+    half = max(float(np.max(np.abs(g))) if g.size else 0.0, reach) * 1.15
     j = s.intruder
     if j is not None:
         ax.plot(s.pos[lo:k + 1, j, 0], s.pos[lo:k + 1, j, 1], "--", lw=1.2, color="crimson")
-        ax.plot(*s.pos[k, j], "^", ms=7, color="crimson", label="intruder")
+        x, y = s.pos[k, j]
+        if np.isfinite(x) and max(abs(x), abs(y)) <= half:
+            ax.plot(x, y, "^", ms=7, color="crimson", label="intruder")
+        elif np.isfinite(x):
+            ax.plot([], [], "^", color="crimson", label=f"intruder (off view at {x:.1f}, {y:.1f})")
     ax.plot(0, 0, "P", ms=9, color="forestgreen", label="O")
     if s.scenario is not None:
         p = s.scenario.perception
         for r, style in ((p.rho_p, ":"), (p.rho_a, "--")):
             ax.add_patch(_circle((0, 0), r, style))
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlim(-half, half)
+    ax.set_ylim(-half, half)
+    ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(f"(a) positions at t = {s.t[k]:.1f} s, tails of the last {tail_s:g} s",
@@ -122,7 +133,8 @@ def pursuit_distance(ax, s: RunSeries) -> None:
     ax.set_xlabel("t [s]")
     ax.set_ylabel("distance to target [m]")
     ax.set_title("(c) pursuit: distance to the target", fontsize=10)
-    ax.set_ylim(bottom=0)
+    top = s.scenario.perception.rho_a * 1.2 if s.scenario is not None else None
+    ax.set_ylim(0, top)
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
 

@@ -284,10 +284,16 @@ def _check_agents(run: RunLog, scenario, jobs: int) -> list[dict]:
 
 
 def verify(log: McapLog, jobs: int = 1) -> dict[str, Any]:
-    """The verification report (see the module docstring); report["ok"] is the verdict."""
+    """The verification report (see the module docstring); report["ok"] is the verdict.
+
+    jobs: worker processes for the agents; 0 = one per core (up to 4) for a log of more than
+    5,000 commands, else 1."""
     run = load_run(log)
     scenario, seed, mode, warnings = _run_facts(log, run)
-    jobs = max(1, min(jobs, os.cpu_count() or 1))
+    cores = os.cpu_count() or 1
+    if jobs <= 0:
+        jobs = min(4, cores) if sum(len(c) for c in run.cmds.values()) > 5000 else 1
+    jobs = max(1, min(jobs, cores))
     agents = _check_agents(run, scenario, jobs)
     cmd_mismatches = [m for a in agents for m in a["mismatches"]]
     recomputed = {k: v for a in agents for k, v in a["recomputed"].items()}
