@@ -4,8 +4,8 @@ Real processes and real Zenoh: a router (this process), the recorder, four guard
 the world (lockstep, `static` scenario: the intruder flies through guardian 0 with Gamma in R3,
 so pursuit starts and the capture comes, Cor. 1), and the live viewer. During run A a plain
 WebSocket client speaking foxglove.sdk.v1 subscribes to /scene and reads, and a second client
-subscribes and never reads. Run B is the same seed without any viewer: its commands must be
-the same, bit for bit.
+subscribes and never reads. Run B is the same seed through `mosquito run --record`, without any
+viewer: its commands must be the same, bit for bit; its recording is the one exported.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ import base64
 import json
 import socket
 import struct
+import subprocess
+import sys
 import threading
 import time
 
@@ -27,7 +29,7 @@ from logs.foxglove_export import export
 from logs.foxglove_live import viewer_command
 from logs.reader import open_log
 from tests.logs.foxglove_runs import entity, meta_of, read_export, start_swarm, wait_token
-from tests.support import Procs, endpoint, unique_swarm
+from tests.support import ROOT, Procs, endpoint, unique_swarm
 
 N, SEED, DURATION = 4, 1, 8.0
 
@@ -149,11 +151,22 @@ def _run(tmp, name: str, with_viewer: bool) -> dict:
     return result
 
 
+def _launcher_run(tmp) -> dict:
+    """Run B: `mosquito run ... --record PATH`, the way a user records a run."""
+    out = tmp / "fxb.mcap"
+    r = subprocess.run([sys.executable, "-m", "agent.cli", "run", "--scenario", "static",
+                        "--agents", str(N), "--seed", str(SEED), "--duration", str(DURATION),
+                        "--record", str(out), "--json"], capture_output=True, text=True,
+                       cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return {"out": out, "summary": json.loads(r.stdout.strip().splitlines()[-1])}
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("live")
     a = _run(tmp, "fxa", with_viewer=True)
-    b = _run(tmp, "fxb", with_viewer=False)
+    b = _launcher_run(tmp)
     return a, b
 
 
@@ -175,7 +188,7 @@ def test_run_captures(runs):
 
 
 def test_export_of_a_recorded_run(runs, tmp_path):
-    a, _ = runs
+    _, a = runs  # recorded by `mosquito run --record`
     s = export(a["out"], tmp_path / "fox.mcap")
     poses = _world_poses(a["out"])
     assert s.frames == len(poses) >= a["summary"]["ticks"] and s.frames_incomplete == 0
