@@ -39,8 +39,9 @@ _STAMP_TAIL = b"\xa5stamp\xcf"  # msgpack: fixstr "stamp", then uint64 (every st
 def stamp_of(payload: bytes) -> int | None:
     """The sender's `stamp` [ns] of a wire payload, cheaply; None if it has none.
 
-    Every wire message ends with its stamp (the last dataclass field), so the fast path reads
-    the last 15 bytes; anything else is unpacked in full.
+    Most wire messages end with their stamp (the last dataclass field), so the fast path reads
+    the last 15 bytes; anything else (a Command, whose `gains` come after it) is unpacked in
+    full.
     """
     if len(payload) >= 15 and payload[-15:-8] == _STAMP_TAIL:
         return int.from_bytes(payload[-8:], "big")
@@ -219,7 +220,7 @@ def record(args: argparse.Namespace) -> int:
         _linger(rec, args.linger)
         token.undeclare()
         sub.undeclare()
-        dropped.wait(5.0)  # the callback has run for the last time
+        dropped.wait(2.0)  # the callback has run for the last time
     finally:
         session.close()
     summary = rec.close(reason["why"])
@@ -230,9 +231,10 @@ def record(args: argparse.Namespace) -> int:
 
 
 def _linger(rec: Recorder, quiet_s: float) -> None:
-    """After the stop signal, keep recording until nothing arrived for `quiet_s` (at most 20
-    quiet periods): samples still in flight from processes that just stopped get in."""
-    deadline = time.monotonic() + 20 * quiet_s
+    """After the stop signal, keep recording until nothing arrived for `quiet_s` (at most 10
+    quiet periods, so a launcher's grace period is never exceeded): samples still in flight from
+    processes that just stopped get in."""
+    deadline = time.monotonic() + 10 * quiet_s
     last, since = rec.received, time.monotonic()
     while time.monotonic() < deadline:
         time.sleep(quiet_s / 5)
