@@ -90,6 +90,17 @@ def add_record_args(parser: argparse.ArgumentParser) -> None:
     add_transport_args(parser)
 
 
+def _emit(text: str) -> None:
+    """Print to stdout; a closed pipe (`mosquito info x | head`) ends quietly."""
+    import os
+
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+
+
 def _warn(lines) -> None:
     for line in lines:
         print(line, file=sys.stderr)
@@ -107,10 +118,10 @@ def _info(args: argparse.Namespace) -> int:
 
     d = describe(open_log(args.path))
     if args.json:
-        print(json.dumps(d, indent=1))
+        _emit(json.dumps(d, indent=1))
     else:
         _warn(d["warnings"])
-        print(format_info(d))
+        _emit(format_info(d))
     return 0
 
 
@@ -151,7 +162,7 @@ def _verify(args: argparse.Namespace) -> int:
     _warn(log.warnings)
     report = verify(log, jobs=args.jobs)
     _warn(report["warnings"])
-    print(json.dumps(report, indent=1) if args.json else format_report(report))
+    _emit(json.dumps(report, indent=1) if args.json else format_report(report))
     return 0 if report["ok"] else 1
 
 
@@ -162,10 +173,7 @@ def _analyze(args: argparse.Namespace) -> int:
     log = open_log(args.path)
     _warn(log.warnings)
     result = analyze(log, series=args.json)
-    if args.json:
-        print(json.dumps(result, indent=1))
-    else:
-        print(format_analysis(result))
+    _emit(json.dumps(result, indent=1) if args.json else format_analysis(result))
     return 0
 
 

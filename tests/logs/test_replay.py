@@ -97,3 +97,19 @@ def synthetic(tmp_path, swarm):
 
     path = tmp_path / "syn.mcap"
     return path, synthetic_log(path, swarm)
+
+
+@pytest.mark.slow
+def test_a_launched_run_replays_whole_under_another_name(procs, hub, recorded_run):
+    log = open_log(recorded_run.path)
+    new = unique_swarm("again")
+    sink = Sink(hub.session, new)
+    p = procs.start(["agent.cli", "replay", str(recorded_run.path), "--fast", "--swarm", new,
+                     "--connect", hub.endpoint])
+    stats = read_json_line(p, "published")
+    assert stats["published"] == log.message_count
+    wait_for(lambda: sink.count >= log.message_count, 30, "the whole run")
+    old = wire.Keys(log.run.swarm)
+    expected = {rekey(k, old, wire.Keys(new)): v
+                for k, v in _recorded_by_key(recorded_run.path).items()}
+    assert dict(sink.by_key) == expected
