@@ -24,7 +24,7 @@ from typing import Any
 from agent import __version__, wire
 from agent.config import Scenario, scenario_from_dict
 from agent.errors import ConfigError, LogError
-from logs.frames import Frame, FrameAssembler, Note
+from logs.frames import CommandGate, Frame, FrameAssembler, Note
 
 EXPORT_METADATA = "mosquito.export"
 SOURCE_METADATA = "mosquito.source_run"
@@ -70,8 +70,7 @@ class Run:
     def samples(self, topics: tuple[str, ...] = VIEW_TOPICS) -> Iterator[tuple[int, Any]]:
         """(log time [ns], decoded wire message) in receive order; bad payloads are counted in
         `drops` and skipped. Commands are decoded only while a live parameter change is not
-        yet confirmed by every guardian's commands (`CommandGate`): statuses carry the phase
-        and target of every phase change, so the rest of them would change nothing shown."""
+        yet confirmed by every guardian's commands (`frames.CommandGate`)."""
         decode = self.drops.decode_or_count
         gate = CommandGate()
         for topic, _args, m in self._log.wire_messages(topics=topics):
@@ -82,31 +81,6 @@ class Run:
             if msg is not None:
                 gate.see(topic, msg)
                 yield m.log_time, msg
-
-
-class CommandGate:
-    """Open from a `Param` until every guardian heard from has a command with that param_seq."""
-
-    def __init__(self) -> None:
-        self.guardians: set[int] = set()
-        self.pending: int | None = None
-        self.confirmed: set[int] = set()
-
-    @property
-    def open(self) -> bool:
-        return self.pending is not None
-
-    def see(self, topic: str, msg: Any) -> None:
-        if topic == "status":
-            self.guardians.add(msg.id)
-        elif topic == "param":
-            self.pending, self.confirmed = msg.seq, set()
-        elif topic == "cmd" and self.pending is not None:
-            self.guardians.add(msg.id)
-            if msg.param_seq >= self.pending:
-                self.confirmed.add(msg.id)
-            if self.confirmed >= self.guardians:
-                self.pending = None
 
 
 def open_run(path: str | Path) -> Run:

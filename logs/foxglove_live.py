@@ -10,7 +10,8 @@ never slows the lockstep or the ground station, because:
   receive path): when the viewer falls behind, the oldest samples are dropped, never queued;
 - it conflates: each pass drains the ring, decodes only the pose cells and clocks of the newest
   tick (and of the ticks that add a trail point, one per `trail_step_s` of simulated time),
-  decodes every status, event and parameter, and renders at most `--rate` frames per second;
+  every status, event and parameter, commands only around a parameter change
+  (`frames.CommandGate`), and renders at most `--rate` frames per second;
 - it builds no scene for a channel nobody subscribed to, and the SDK's WebSocket server keeps at
   most `--backlog` messages per client, dropping the oldest for a client that does not read.
 
@@ -209,7 +210,7 @@ class Viewer:
         import zenoh
 
         from logs.foxglove import FoxgloveChannels, SceneRenderer, ViewStyle
-        from logs.frames import FrameAssembler
+        from logs.frames import CommandGate, FrameAssembler
 
         self.keys = wire.Keys(swarm)
         self.period = 1.0 / rate_hz
@@ -219,6 +220,7 @@ class Viewer:
         self.renderer = SceneRenderer(self.style)
         self.assembler = FrameAssembler(scenario.gains.h_des if scenario is not None else None)
         self.conflater = Conflater(self.style.trail_step_s)
+        self.gate = CommandGate()
         self._latest = None
         self.context = foxglove.Context()
         self.channels = FoxgloveChannels(self.context)
@@ -255,9 +257,13 @@ class Viewer:
         self.stats.received += len(batch)
         got = False
         for topic, _key, payload, t_ns in self.conflater.select(batch):
+            if topic == "cmd" and not self.gate.open:
+                self.conflater.skipped += 1
+                continue
             msg = self.drops.decode_or_count(topic, payload)
             if msg is None:
                 continue
+            self.gate.see(topic, msg)
             self.stats.decoded += 1
             for item in self.assembler.feed(t_ns, msg):
                 if isinstance(item, Frame):

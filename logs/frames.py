@@ -5,8 +5,8 @@ export, the live viewer and `mosquito animate` feed it the same samples and so s
 frames. A frame is every body of one tick or mocap frame (`PoseCell`s merged), with each
 guardian's phase and target as the agents last reported them (`Command`, `Status`), overridden by
 ground truth (`agent_lost` events: LOST until `agent_rejoined`; the ground station's `failsafe`
-events: FAILSAFE while "on"), and the h_des in force (eq. (16): the agents' provenance, else the
-last `Param`, else the scenario).
+events: FAILSAFE while "on"), and the h_des in force (eq. (16): the agents' provenance, from
+their commands, else the scenario's).
 
 Assembly rule. The world publishes tick k's cells, then a `Clock` for tick k that lists the
 occupied cells: the frame is complete (and emitted) when the clock and every cell it lists have
@@ -135,9 +135,7 @@ class FrameAssembler:
             return []
         if isinstance(msg, Event):
             return self._event(log_time, msg)
-        if isinstance(msg, Param):
-            if msg.name == "h_des":
-                self._set_h_des(msg.value, msg.seq)
+        if isinstance(msg, Param):  # a request: the agents' commands say when it applies
             data = {"name": msg.name, "value": msg.value, "seq": msg.seq}
             return [Note(log_time, msg.src, "param", None, None, data)]
         return []  # GsTelemetry (sticks, serial, arduino): not shown
@@ -246,3 +244,32 @@ class FrameAssembler:
             elif msg.kind in FAILSAFE_OFF_KINDS:
                 self._failsafe.discard(gid)
         return [Note(log_time, msg.src, msg.kind, msg.t, msg.tick, dict(msg.data))]
+
+
+class CommandGate:
+    """Which commands are worth decoding for a view: only those after a `Param` change, until
+    every guardian heard from has a command with that param_seq (the h_des it applied).
+
+    Statuses carry the phase and target of every phase change, so the other commands would
+    change nothing shown; skipping them halves the decoding of a 12-agent run."""
+
+    def __init__(self) -> None:
+        self.guardians: set[int] = set()
+        self.pending: int | None = None
+        self.confirmed: set[int] = set()
+
+    @property
+    def open(self) -> bool:
+        return self.pending is not None
+
+    def see(self, topic: str, msg: Any) -> None:
+        if topic == "status":
+            self.guardians.add(msg.id)
+        elif topic == "param":
+            self.pending, self.confirmed = msg.seq, set()
+        elif topic == "cmd" and self.pending is not None:
+            self.guardians.add(msg.id)
+            if msg.param_seq >= self.pending:
+                self.confirmed.add(msg.id)
+            if self.confirmed >= self.guardians:
+                self.pending = None

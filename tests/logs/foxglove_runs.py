@@ -42,7 +42,8 @@ class Truth:
 
 def synthetic_run(path: Path, swarm: str, n: int = 4, ticks: int = 300,
                   scenario_name: str = "fig5", wall_dt_ns: int = 2_000_000,
-                  chunk_size: int = 1 << 20) -> Truth:
+                  chunk_size: int = 1 << 20,
+                  h_des_change: tuple[int, float] | None = None) -> Truth:
     scenario = load_scenario(scenario_name, {"swarm.n": n})
     dt, rho_p, rho_a = scenario.timing.dt, scenario.perception.rho_p, scenario.perception.rho_a
     hold = scenario.timing.capture_hold_s
@@ -60,6 +61,7 @@ def synthetic_run(path: Path, swarm: str, n: int = 4, ticks: int = 300,
     captured = False
     now = T0_NS
     phases = {i: Phase.SWARMING for i in range(n)}
+    h_des = scenario.gains.h_des
 
     def push(key: str, msg) -> None:
         nonlocal now
@@ -106,11 +108,15 @@ def synthetic_run(path: Path, swarm: str, n: int = 4, ticks: int = 300,
                 push(keys.event("capture"), wire.Event(
                     "capture", k, t, "world", {"id": pursuer, "target": INTRUDER,
                                                "hold_s": hold, "rho_a": rho_a}))
+        if h_des_change is not None and k == h_des_change[0]:  # an operator's live change
+            push(keys.param("h_des"), wire.Param("h_des", h_des_change[1], 1, stamp=now))
         for i in range(n):
             ph = Phase.PURSUIT if i == pursuer else Phase.SWARMING
             tgt = INTRUDER if i == pursuer else None
-            push(keys.cmd(i), wire.Command(i, k, t, (0.0, 0.0), int(ph), tgt, (), (), None, 0,
-                                           scenario.gains.h_des, stamp=now))
+            # guardian i applies the change from tick P + 1 + i (they do not all hear it at once)
+            seq = int(h_des_change is not None and k >= h_des_change[0] + 1 + i)
+            push(keys.cmd(i), wire.Command(i, k, t, (0.0, 0.0), int(ph), tgt, (), (), None, seq,
+                                           h_des_change[1] if seq else h_des, stamp=now))
             if ph != phases[i] or k % 25 == 0:
                 phases[i] = ph
                 push(keys.status(i), wire.Status(i, k, int(ph), tgt, (), {"received": k},

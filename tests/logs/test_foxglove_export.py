@@ -232,3 +232,40 @@ def test_output_is_not_overwritten_without_force(tmp_path):
     export(src, out, overwrite=True)
     with pytest.raises(LogError, match="already a Foxglove export"):
         export(out, tmp_path / "again.mcap")
+
+
+def test_a_live_h_des_change_reaches_the_series(tmp_path):
+    src = tmp_path / "run.mcap"
+    synthetic_run(src, "fox-param", n=3, ticks=120, h_des_change=(60, -0.8))
+    s = export(src, tmp_path / "out.mcap")
+    msgs, _, _ = read_export(tmp_path / "out.mcap")
+    h = {row["tick"]: row.get("h_des") for _, row in msgs["/swarm"]}
+    assert h[30] is None and h[61] is None  # fig5 has no F_angular (h_des = None) ...
+    assert all(h[k] == -0.8 for k in range(62, 120))  # ... until guardian 0 applied it
+    logs = [m.message for _, m in msgs["/events"]]
+    assert "param h_des = -0.8 (seq 1)" in logs
+    assert s.frames == 120
+
+
+def test_a_refused_h_des_change_is_not_shown(tmp_path):
+    """The agents' commands say which h_des is in force, not the request."""
+    from logs.recorder import Recorder
+
+    src = tmp_path / "run.mcap"
+    truth = synthetic_run(src, "fox-refused", n=2, ticks=40)
+    # the same run with a Param that no agent applies (its commands keep param_seq 0)
+    from logs.reader import open_log
+
+    out = tmp_path / "refused.mcap"
+    rec = Recorder(out, "fox-refused", {"scenario": json.loads(
+        open_log(src).metadata["mosquito.run"]["scenario"])})
+    for m in open_log(src).messages():
+        rec.push(m.topic, m.data, m.log_time)
+        if m.topic.endswith("/clock") and wire.decode("clock", m.data).tick == 10:
+            rec.push(wire.Keys("fox-refused").param("h_des"),
+                     wire.encode(wire.Param("h_des", 5.0, 1)), m.log_time + 1)
+    rec.close()
+    export(out, tmp_path / "out.mcap")
+    msgs, _, _ = read_export(tmp_path / "out.mcap")
+    assert all("h_des" not in row for _, row in msgs["/swarm"])
+    assert len(msgs["/scene"]) == truth.ticks

@@ -55,10 +55,12 @@ def test_phases_targets_lost_failsafe_and_h_des():
     a.feed(2, wire.Status(1, 0, int(Phase.SWARMING), None, (), {}))
     a.feed(3, wire.Event("agent_lost", 0, 0.0, "world", {"guardian": 1, "reason": "silent"}))
     a.feed(4, wire.Event("failsafe", 0, 0.0, "gs", {"vid": 2, "on": True, "reason": "stale"}))
-    notes = a.feed(5, wire.Param("h_des", -0.8, 3))
-    assert isinstance(notes[0], Note) and notes[0].kind == "param"
-    a.feed(6, wire.Command(0, 1, 0.02, (0.0, 0.0), int(Phase.PURSUIT), 1000, (), (), None, 2,
-                           0.5))  # an older param_seq does not undo the change
+    notes = a.feed(5, wire.Param("h_des", -0.8, 3))  # a request, not yet applied
+    assert isinstance(notes[0], Note) and notes[0].kind == "param" and a.h_des == 0.5
+    a.feed(6, wire.Command(0, 1, 0.02, (0.0, 0.0), int(Phase.PURSUIT), 1000, (), (), None, 3,
+                           -0.8))  # applied by guardian 0
+    a.feed(6, wire.Command(1, 1, 0.02, (0.0, 0.0), 0, None, (), (), None, 2, 0.5))
+    # an older param_seq (guardian 1 has not applied it yet) does not undo the change
     a.feed(7, cell(1, (0, 0), [0, 1, 2, 1000]))
     f = frames(a.feed(8, clock(1, [(0, 0)])))[0]
     assert f.phase.tolist() == [Phase.PURSUIT, Phase.LOST, Phase.FAILSAFE, -1]
