@@ -43,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="arm without waiting for every agent's liveliness token")
     p.add_argument("--bypass-agents", action="store_true",
                    help="benchmark baseline: no agents, zero commands on every frame")
+    p.add_argument("--check-links", action="store_true",
+                   help="bench check, props off: READY, arm, sticks acknowledged, then the "
+                   "Arduino's failsafe after the host falls silent; no Zenoh, no flight")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     add_transport_args(p)
     p.set_defaults(handler=_ground_station)
@@ -82,6 +85,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--multicast", action="store_true",
                    help="stream NatNet by multicast on loopback (default: unicast)")
     p.add_argument("--no-intruder", action="store_true")
+    p.add_argument("--bypass-agents", action="store_true",
+                   help="benchmark baseline: no agent processes, zero commands on every frame")
     p.add_argument("--logs", default=None, metavar="DIR",
                    help="keep every process's stdout/stderr in DIR")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")

@@ -168,16 +168,18 @@ class Hil:
             gs_args += ["--serial", p]
         if a.no_intruder:
             gs_args.append("--no-intruder")
+        bypass = getattr(a, "bypass_agents", False)
+        if bypass:
+            gs_args.append("--bypass-agents")
         gs = self._start("ground_station", gs_args)
         self._wait("the ground station", lambda: self.keys.alive("gs", 0) in self.tokens,
                    [plant, gs, *boards])
-        for i in range(self.n):
+        for i in range(0 if bypass else self.n):
             self._start(f"agent{i}", ["-m", "agent", "--id", str(i), "--swarm", self.swarm,
                                       "--config", str(scenario_file), "--connect",
                                       self.endpoint])
-        self._wait(f"{self.n} agents", lambda: all(self.keys.alive("agent", i) in self.tokens
-                                                   for i in range(self.n)),
-                   self.children)
+        self._wait(f"{self.n} agents", lambda: bypass or all(
+            self.keys.alive("agent", i) in self.tokens for i in range(self.n)), self.children)
         startup_s = time.monotonic() - t_start
         print(f"hil: {self.n} vehicles, plant at {rate:g} Hz, NatNet {transport}, up in "
               f"{startup_s:.1f} s; flying {s.timing.duration_s:g} s of {s.name} (swarm "
@@ -220,6 +222,12 @@ def format_summary(s: dict[str, Any]) -> str:
 
 
 def main(args) -> int:
+    import signal
+
+    def on_term(*_):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)  # tear down the children on SIGTERM too
     hil = Hil(args)
     tmp = None
     if args.logs:

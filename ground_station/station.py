@@ -60,6 +60,7 @@ HOLD_KP, HOLD_KD, HOLD_MAX = 1.0, 1.5, 1.0
 """position hold before the mission: a = -kp (r - r_hold) - kd v, |a| <= HOLD_MAX [m/s^2]"""
 HOVER_TOL_M, HOVER_VZ, HOVER_HOLD_S = 0.1, 0.25, 0.5
 LAND_RATE, LANDED_Z, LAND_TIMEOUT_S = 0.4, 0.08, 10.0
+HIST_BIN_MS, HIST_BINS = 0.1, 500
 
 
 class FlightPhase(enum.StrEnum):
@@ -557,8 +558,12 @@ class Station:
         lat = np.asarray(self.latencies_ns, dtype=float) / 1e6
         if lat.size == 0:
             return {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
+        # 0.1 ms bins up to 50 ms, the last one open: runs can be pooled exactly to 0.1 ms
+        hist = np.bincount(np.minimum((lat / HIST_BIN_MS).astype(int), HIST_BINS), minlength=
+                           HIST_BINS + 1)
         return {"n": int(lat.size), "p50_ms": float(np.percentile(lat, 50)),
-                "p99_ms": float(np.percentile(lat, 99)), "max_ms": float(lat.max())}
+                "p99_ms": float(np.percentile(lat, 99)), "max_ms": float(lat.max()),
+                "hist_bin_ms": HIST_BIN_MS, "hist": [int(x) for x in hist]}
 
     def summary(self, reason: str = "") -> dict[str, Any]:
         out: dict[str, Any] = {"reason": reason, "phase": self.phase.value,

@@ -57,6 +57,51 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
+def check_links(vcfg) -> int:
+    """The bench check before any flight (props off): READY, arm, sticks acknowledged, then the
+    Arduino's own failsafe once the host falls silent. One JSON line per vehicle."""
+    import time
+
+    from agent.errors import HardwareError
+    from ground_station import sticks
+    from ground_station.framing import StatusFlag
+    from ground_station.serial_link import SerialLink
+
+    ok_all = True
+    for spec in vcfg.vehicles:
+        res = {"vid": spec.id, "serial": spec.serial}
+        link = SerialLink(spec.serial, vcfg.serial.baud, spec.id)
+        try:
+            ready = link.open(vcfg.serial.ready_timeout_s)
+            res["ready_flags"] = str(ready.flags)
+            fs = sticks.failsafe_channels(spec.sticks)
+            link.config(fs)
+            link.arm(True)
+            idle = sticks.hold_channels(spec.sticks, spec.sticks.thro.min_us)
+            for _ in range(25):  # 0.5 s of throttle-low, centred sticks
+                link.channels(idle)
+                time.sleep(0.02)
+            time.sleep(0.03)
+            res["armed"] = StatusFlag.ARMED in link.flags
+            res["following"] = StatusFlag.FAILSAFE not in link.flags
+            t_quiet = time.monotonic()
+            while StatusFlag.FAILSAFE not in link.flags and time.monotonic() - t_quiet < 1.0:
+                time.sleep(0.002)
+            res["failsafe_after_ms"] = round((time.monotonic() - t_quiet) * 1e3, 1)
+            res["failsafe"] = StatusFlag.FAILSAFE in link.flags
+            link.arm(False)
+            res["rtt_ms_max"] = round(link.counts.rtt_ms_max, 2)
+            res["ok"] = (res["armed"] and res["following"] and res["failsafe"]
+                         and res["failsafe_after_ms"] < 300)
+        except HardwareError as exc:
+            res.update(ok=False, error=str(exc))
+        finally:
+            link.close()
+        ok_all &= bool(res["ok"])
+        print(json.dumps(res), flush=True)
+    return 0 if ok_all else 1
+
+
 def main(args) -> int:
     from agent import wire
     from agent.config import load_scenario
@@ -65,6 +110,8 @@ def main(args) -> int:
 
     sys.setswitchinterval(0.0005)  # the command path must not wait 5 ms for the GIL
     vcfg = _vehicles(args)
+    if args.check_links:
+        return check_links(vcfg)
     scenario = load_scenario(args.scenario or vcfg.scenario or "testbed",
                              {"seed": args.seed} if args.seed is not None else {})
     if args.duration is not None and args.duration <= 0:

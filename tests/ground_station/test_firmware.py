@@ -10,6 +10,7 @@ that frames with a bad CRC change nothing.
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import threading
@@ -251,3 +252,20 @@ def test_inverted_polarity(procs, build):
                    zip(fr.channels, [1000] + [1500] * 7, strict=True)), fr
         assert all(abs(p - 300.0) <= 1.0 for p in fr.pulses)
         assert abs(fr.period - 22500.0) <= 1.0
+
+
+def test_check_links_against_the_simulated_firmware(procs, build, tmp_path):
+    """`mosquito ground-station --check-links`, the bench check of docs/hardware.md, passes
+    against the real firmware: READY, armed, following, then its own failsafe once silent."""
+    sim = Harness(procs, build)
+    vehicles = tmp_path / "one.toml"
+    vehicles.write_text(f'[[vehicle]]\nid = 0\nrigid_body = 1\nserial = "{sim.pty}"\n')
+    p = procs.start(["agent.cli", "ground-station", "--vehicles", str(vehicles), "--swarm",
+                     "check", "--check-links"], text=True)
+    out, err = p.communicate(timeout=60)
+    sim.stop()
+    assert p.returncode == 0, out + err
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res["ok"] and res["armed"] and res["following"] and res["failsafe"]
+    # 100 ms of silence, then up to one 22.5 ms PPM frame until the sync gap, then the status
+    assert 95.0 <= res["failsafe_after_ms"] <= 250.0, res

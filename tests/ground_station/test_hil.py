@@ -1,0 +1,63 @@
+"""The whole chain without hardware: `mosquito hil` against the plain simulation.
+
+plant -> fake Motive (NatNet 4.1, UDP) -> ground station -> guardian processes -> ground station
+-> ptys -> fake Arduinos -> PPM -> plant, every box a real process. The scenario is the testbed
+(five vehicles, 170 ms actuation delay, Section IV) with an intruder at v_T = 1 m/s on a line
+through guardian 0's start position, passing it at t = 1 s. For seed 3 the plain simulation
+(`simulator.batch.run_batch`, the world's draws and rules) captures at t = 2.2 s with guardian 0,
+and keeps doing so with 40 or 80 ms more delay than the scenario's, so the HIL loop's extra
+latency (PPM frame and plant step quantisation, a few ms of software) must not change it.
+
+Tolerance: same outcome, same capturer, capture time within 0.5 s of the simulation's; the
+swarm moves (mean speed >= 0.2 m/s) and stays in the 3 x 3 m volume while swarming.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from agent.config import load_scenario, with_overrides
+from simulator.batch import run_batch
+from simulator.launcher import scenario_toml
+
+SEED = 3
+T_TOL = 0.5
+
+
+def test_hil_loop_captures_as_the_simulation_does(procs, tmp_path):
+    scenario = with_overrides(load_scenario("testbed"), {
+        "name": "hil-test", "seed": SEED, "intruder.v_t": 1.0, "intruder.aim": "guardian",
+        "intruder.aim_guardian": 0, "intruder.arrival_s": 1.0, "timing.duration_s": 5.0})
+    path = tmp_path / "hil-test.toml"
+    path.write_text(scenario_toml(scenario))
+    ref = run_batch(scenario, np.array([SEED]))
+    assert ref.captured[0] and ref.capturer[0] == 0  # the premise of this test
+
+    p = procs.start(["agent.cli", "hil", "--scenario", str(path), "--seed", str(SEED),
+                     "--json", "--logs", str(tmp_path / "logs")], text=True)
+    out, err = p.communicate(timeout=180)
+    assert p.returncode == 0, err[-3000:]
+    s = json.loads(out.strip().splitlines()[-1])
+    brief = {k: s.get(k) for k in ("captured", "capturer", "t_capture_s", "mean_speed_mps",
+                                   "max_radius_swarming_m", "latency", "natnet", "station",
+                                   "arduino_drops", "hil")}
+    print(json.dumps(brief, indent=1))  # shown by pytest when an assertion fails
+    print(err[-4000:])
+
+    assert s["mission_started"] and s["reason"] == "done"
+    assert s["captured"] == bool(ref.captured[0])
+    assert s["capturer"] == int(ref.capturer[0])
+    assert abs(s["t_capture_s"] - float(ref.t_capture[0])) <= T_TOL, (s["t_capture_s"],
+                                                                      ref.t_capture[0])
+    # the guardians swarm: they move, and stay in the volume until they pursue
+    assert s["mean_speed_mps"] >= 0.2
+    assert s["max_radius_swarming_m"] <= 2.0
+    # the chain was clean: no NatNet drops, no serial errors, no frame lost at the Arduinos
+    assert s["natnet"].get("dropped", 0) == 0 and s["natnet"]["frames"] > 200
+    assert s["station"].get("serial_errors", 0) == 0
+    assert all(v == 0 for v in s["arduino_drops"].values())
+    assert s["latency"]["n"] >= 5 * 200  # a command per vehicle per frame, nearly
+    assert s["hil"]["plant"]["ppm"] > 0
+    assert all(code in (0, -2, 130) for code in s["hil"]["exit_codes"].values()), s["hil"]
