@@ -203,13 +203,14 @@ def record(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    rec = Recorder(args.out, args.swarm, extra, flush_s=args.flush, compression=args.compression)
-    dropped = threading.Event()
+    session = session_from_args(args)  # first: a bad --connect leaves no file behind
     try:
-        session = session_from_args(args)
-    except MosquitoError:
-        rec.close("no session")
+        rec = Recorder(args.out, args.swarm, extra, flush_s=args.flush,
+                       compression=args.compression)
+    except BaseException:
+        session.close()
         raise
+    dropped = threading.Event()
     try:
         keys = wire.Keys(args.swarm)
         sub = session.declare_subscriber(
