@@ -26,9 +26,13 @@ from agent.config import Scenario, load_scenario, with_overrides
 from simulator.batch import reach
 from simulator.initial import center_saturation
 from simulator.stats import clopper_pearson
-from simulator.sweep import CellResult, run_cells
+from simulator.sweep import CellResult, apply_overrides, run_cells
 
 ARRIVAL_WIDTH_S = 0.5
+#: capture_hold_s of the Fig. 5 / Fig. 6 cells: every hold from 2 s to 10 s gave the very same
+#: captures in the cells measured (docs/modelling.md), 1 s did not; 2 s ends captured trials
+#: soonest
+FIG_HOLD_S = 2.0
 SEED_RULE = "trial k of every cell uses seed + k (numpy default_rng), as `mosquito run --seed`"
 #: omega above this is called circular, below OMEGA_RADIAL radial, blended in between
 OMEGA_CIRCULAR = 0.9
@@ -50,12 +54,16 @@ def arrival_window(scenario: Scenario, r_min: float, v_max: float) -> list[float
     return [round(t_in, 6), round(t_in + ARRIVAL_WIDTH_S, 6)]
 
 
-def orbit_cell(scenario: Scenario, r_min: float, v_max: float) -> dict[str, Any]:
-    """The overrides of one orbit cell."""
-    return {"swarm.formation": "orbit", "swarm.r_min": float(r_min), "swarm.v_max": float(v_max),
+def orbit_cell(scenario: Scenario, r_min: float, v_max: float,
+               hold_s: float | None = None) -> dict[str, Any]:
+    """The overrides of one orbit cell (hold_s: capture_hold_s, None keeps the scenario's)."""
+    cell = {"swarm.formation": "orbit", "swarm.r_min": float(r_min), "swarm.v_max": float(v_max),
             "swarm.eps": None, "swarm.omega": None,
             "intruder.arrival_window_s": arrival_window(scenario, r_min, v_max),
             "intruder.arrival_s": None}
+    if hold_s is not None:
+        cell["timing.capture_hold_s"] = float(hold_s)
+    return cell
 
 
 def _eps_omega(scenario: Scenario, r_min: float, v_max: float) -> tuple[float, float]:
@@ -85,7 +93,7 @@ def _best(results: dict[tuple[int, ...], CellResult]) -> tuple[tuple[int, ...], 
 
 def fig5(gamma: float, *, grid: int = 20, trials: int = 1000, seed: int = 0,
          base: Scenario | None = None, v_hi: float | None = None, r_hi: float | None = None,
-         workers: int | None = None, dask: str | None = None,
+         hold_s: float = FIG_HOLD_S, workers: int | None = None, dask: str | None = None,
          progress: bool | None = None) -> dict[str, Any]:
     """P_capture over (R_min, v_max) (Fig. 5 c, d): N = 12, alpha = 0.5 in the fig5 preset.
 
@@ -103,7 +111,7 @@ def fig5(gamma: float, *, grid: int = 20, trials: int = 1000, seed: int = 0,
     r_axis = [r_hi * i / (grid - 1) for i in range(grid)]
     keys = [(i, j) for i, r in enumerate(r_axis) for j, v in enumerate(v_axis)
             if r <= v * v / u * (1 + 1e-9)]
-    cells = [orbit_cell(base, r_axis[i], v_axis[j]) for i, j in keys]
+    cells = [orbit_cell(base, r_axis[i], v_axis[j], hold_s) for i, j in keys]
     res = dict(zip(keys, run_cells(base, cells, trials=trials, seed=seed, workers=workers,
                                    dask=dask, progress=progress, desc=f"fig5 Gamma={gamma}"),
                    strict=True))
@@ -126,6 +134,8 @@ def fig5(gamma: float, *, grid: int = 20, trials: int = 1000, seed: int = 0,
         "ci95_high": hi_t, "p_encounter": enc_t,
         "infeasible": "r_min > v_max^2 / u_max (no orbit of eq. 9 has that shape; grey in Fig. 5)",
         "best": best,
+        "best_scenario": apply_overrides(base, cells[keys.index((bi, bj))]).to_dict(),
+        "capture_hold_s": hold_s,
         "plateau": {"cells": plateau, "omega_range": [min(pl_omega), max(pl_omega)],
                     "note": "cells whose 95 % interval reaches the best cell's lower bound"},
         "cell_overrides": "orbit_cell(): swarm.r_min, swarm.v_max, intruder.arrival_window_s = "
@@ -146,7 +156,7 @@ FIG6_OMEGAS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 def fig6(*, alphas: Sequence[float] = FIG6_ALPHAS, gammas: Sequence[float] = FIG6_GAMMAS,
          eps: Sequence[float] = FIG6_EPS, omegas: Sequence[float] = FIG6_OMEGAS,
          trials: int = 200, seed: int = 0, base: Scenario | None = None,
-         workers: int | None = None, dask: str | None = None,
+         hold_s: float = FIG_HOLD_S, workers: int | None = None, dask: str | None = None,
          progress: bool | None = None) -> dict[str, Any]:
     """Optimal eps, omega and the P_capture they reach over (alpha, Gamma) (Fig. 6 a-c).
 
@@ -168,7 +178,7 @@ def fig6(*, alphas: Sequence[float] = FIG6_ALPHAS, gammas: Sequence[float] = FIG
                     r_min, v_max = theory.orbit_from_eps_omega(
                         e, o, v_t=sc.v_t, u_max=center_saturation(sc), rho_p=p.rho_p,
                         rho_a=p.rho_a)
-                    cell = orbit_cell(sc, r_min, v_max)
+                    cell = orbit_cell(sc, r_min, v_max, hold_s)
                     cell.update({"perception.rho_p": a * rho_a, "intruder.gamma": g,
                                  "intruder.v_t": None})
                     cells.append(cell)
@@ -190,7 +200,7 @@ def fig6(*, alphas: Sequence[float] = FIG6_ALPHAS, gammas: Sequence[float] = FIG
     return {
         "figure": "fig6", "alpha": list(alphas), "gamma": list(gammas), "eps": list(eps),
         "omega": list(omegas), "p_capture": p_opt, "eps_opt": e_opt, "omega_opt": o_opt,
-        "ci95": ci, "maps": maps,
+        "ci95": ci, "maps": maps, "capture_hold_s": hold_s,
         "maps_axes": "maps[alpha][gamma][eps][omega] = P_capture",
         "regions": {"prop1": [1.0] * na,
                     "cor2": [float(theory.gamma_cor2(a)) for a in alphas],
@@ -210,6 +220,9 @@ PAPER_TESTBED = {"latency_s": 0.17, "static_threshold_gamma": 1.78, "swarm_gamma
 TESTBED_LATENCIES = tuple(round(0.02 * i, 2) for i in range(16))
 TESTBED_GAMMAS = tuple(round(0.5 + 0.01 * i, 2) for i in range(351))
 TESTBED_H_DES = (None, 0.05, 0.1, 0.2, 0.4, 0.8)
+#: the swarming runs end this long after the latest arrival at O [s]: the intruder (2.9 m/s)
+#: is then 8.7 m past O, far beyond the guardian's orbit, and any capture has been held
+SWARM_AFTER_S = 3.0
 #: pursuit damping for the testbed sweeps: b >= 3 saturates eq. (5) at the encounter
 #: (b v_T > u_max + c rho_p), so the pursuer starts at full acceleration (docs/modelling.md)
 TESTBED_B = 5.0
@@ -232,7 +245,7 @@ def swarm_case(latency: float, gamma: float, h_des: float | None,
             "gains.h_des": h_des, "gains.k_avoid": 0.0, "intruder.aim": "origin",
             "intruder.heading_deg": None, "intruder.arrival_s": None,
             "intruder.arrival_window_s": list(window), "intruder.gamma": gamma,
-            "intruder.v_t": None}
+            "intruder.v_t": None, "timing.duration_s": float(window[1]) + SWARM_AFTER_S}
 
 
 def threshold(gammas: Sequence[float], captured: Sequence[bool]) -> float | None:
@@ -273,12 +286,12 @@ def testbed(*, latency: float = 0.17, latencies: Sequence[float] = TESTBED_LATEN
     kw = {"workers": workers, "dask": dask, "progress": progress}
     static = run_cells(base, [static_case(lat, g) for lat in lats for g in gammas], trials=1,
                        seed=seed, one_pursuit=True, desc="testbed static", **kw)
-    curve = run_cells(base, [swarm_case(lat, swarm_gamma, h_des, window) for lat in lats],
-                      trials=curve_trials, seed=seed, desc="testbed swarm vs latency", **kw)
-    h_res = run_cells(base, [swarm_case(latency, swarm_gamma, h, window) for h in h_values],
-                      trials=curve_trials, seed=seed, desc="testbed swarm vs h_des", **kw)
-    main = run_cells(base, [swarm_case(latency, swarm_gamma, h_des, window)], trials=trials,
-                     seed=seed, desc="testbed swarm", **kw)[0]
+    swarm_cells = ([swarm_case(lat, swarm_gamma, h_des, window) for lat in lats]
+                   + [swarm_case(latency, swarm_gamma, h, window) for h in h_values]
+                   + [swarm_case(latency, swarm_gamma, h_des, window)])
+    counts = [curve_trials] * (len(lats) + len(h_values)) + [trials]
+    swarm = run_cells(base, swarm_cells, trials=counts, seed=seed, desc="testbed swarm", **kw)
+    curve, h_res, main = swarm[:len(lats)], swarm[len(lats):-1], swarm[-1]
     ng = len(gammas)
     near = int(np.argmin([abs(g - swarm_gamma) for g in gammas]))
     thresholds, static_at = [], []

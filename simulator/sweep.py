@@ -115,14 +115,20 @@ def cell_scenarios(base: Scenario, cells: Sequence[Mapping[str, Any]]) -> list[S
     return [apply_overrides(base, ov) for ov in cells]
 
 
-def plan(scenarios: Sequence[Scenario], trials: int, seed: int,
+def _per_cell(trials: int | Sequence[int], cells: int) -> list[int]:
+    return [int(trials)] * cells if isinstance(trials, int) else [int(t) for t in trials]
+
+
+def plan(scenarios: Sequence[Scenario], trials: int | Sequence[int], seed: int,
          task_trials: int = TASK_TRIALS, one_pursuit: bool = False) -> list[dict[str, Any]]:
-    """Cut the cells into tasks of about `task_trials` trials; each task shares one physics."""
+    """Cut the cells into tasks of about `task_trials` trials; each task shares one physics.
+
+    trials: per cell, or one number for all."""
     units_by_key: dict[Scenario, list[dict[str, Any]]] = {}
-    for c, sc in enumerate(scenarios):
-        for start in range(0, trials, task_trials):
+    for c, (sc, n) in enumerate(zip(scenarios, _per_cell(trials, len(scenarios)), strict=True)):
+        for start in range(0, n, task_trials):
             unit = {"cell": c, "scenario": sc, "start": start,
-                    "count": min(task_trials, trials - start)}
+                    "count": min(task_trials, n - start)}
             units_by_key.setdefault(physics_key(sc), []).append(unit)
     tasks = []
     for units in units_by_key.values():
@@ -211,11 +217,13 @@ def _execute(tasks: list[dict[str, Any]], workers: int | None, dask: str | None,
             yield res
 
 
-def run_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *, trials: int, seed: int,
+def run_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *,
+              trials: int | Sequence[int], seed: int,
               workers: int | None = None, dask: str | None = None,
               progress: bool | None = None, desc: str = "sweep",
               one_pursuit: bool = False, task_trials: int = TASK_TRIALS) -> list[CellResult]:
-    """Estimate P_capture in every cell with `trials` trials each (seeds seed .. seed+trials-1).
+    """Estimate P_capture in every cell with `trials` trials each (seeds seed .. seed+trials-1;
+    a sequence gives each cell its own count).
 
     workers: processes on this machine (None: all cores; 1: in this process). dask: the address
     of a Dask scheduler to run the tasks on instead. progress: tqdm bar on stderr (None: only if
@@ -227,7 +235,7 @@ def run_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *, trials: int
     n = np.zeros(len(cells), dtype=np.int64)
     enc = np.zeros(len(cells), dtype=np.int64)
     tsum = np.zeros(len(cells))
-    with _progress(len(cells) * trials, desc, progress) as bar:
+    with _progress(sum(_per_cell(trials, len(cells))), desc, progress) as bar:
         for res in _execute(tasks, workers, dask, bar):
             for r in res:
                 c = r["cell"]

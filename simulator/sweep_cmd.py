@@ -38,12 +38,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     help="largest v_max [m/s] (default 2.5 sqrt(u_max rho_a))")
     f5.add_argument("--r-hi", type=float, default=None,
                     help="largest R_min [m] (default 1.25 rho_a)")
+    f5.add_argument("--hold", type=float, default=2.0,
+                    help="capture_hold_s of Definition 1 in every cell [s] (default 2)")
     _common(f5, trials=1000, scenario="fig5")
     f6 = sub.add_parser("fig6", help="optimal eps, omega and P_capture over (alpha, Gamma)")
     f6.add_argument("--alphas", type=_floats, default=None, help="comma list (0.2,...,0.8)")
     f6.add_argument("--gammas", type=_floats, default=None, help="comma list (0.3,...,1.1)")
     f6.add_argument("--eps", type=_floats, default=None, help="comma list of energies eps")
     f6.add_argument("--omegas", type=_floats, default=None, help="comma list of omega in [0,1]")
+    f6.add_argument("--hold", type=float, default=2.0,
+                    help="capture_hold_s of Definition 1 in every cell [s] (default 2)")
     _common(f6, trials=200, scenario="fig5")
     tb = sub.add_parser("testbed", help="Section IV-C: static threshold vs latency, swarming P")
     tb.add_argument("--latency", type=float, default=0.17, help="actuation latency [s]")
@@ -120,6 +124,8 @@ def _check(args: argparse.Namespace) -> None:
         raise ConfigError(f"--seed = {args.seed} must be >= 0")
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers = {args.workers} must be at least 1")
+    if args.figure in ("fig5", "fig6") and not (math.isfinite(args.hold) and args.hold > 0):
+        raise ConfigError(f"--hold = {args.hold} must be a positive number of seconds")
     if args.figure == "fig5":
         if not (math.isfinite(args.gamma) and args.gamma > 0):
             raise ConfigError(f"--gamma = {args.gamma} must be a positive number")
@@ -157,12 +163,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.figure == "fig5":
             result = reproduce.fig5(args.gamma, grid=args.grid, v_hi=args.v_hi, r_hi=args.r_hi,
-                                    **kw)
+                                    hold_s=args.hold, **kw)
         elif args.figure == "fig6":
             extra = {k: getattr(args, n) for k, n in (("alphas", "alphas"), ("gammas", "gammas"),
                                                       ("eps", "eps"), ("omegas", "omegas"))
                      if getattr(args, n)}
-            result = reproduce.fig6(**extra, **kw)
+            result = reproduce.fig6(hold_s=args.hold, **extra, **kw)
         else:
             extra = {"latencies": args.latencies} if args.latencies else {}
             if args.b is not None:

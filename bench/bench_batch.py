@@ -1,0 +1,101 @@
+"""Monte Carlo engine speed: the batch engine against the plain one-trial loop, and Fig. 5 whole.
+
+Measured in the same run:
+
+- reference: `simulator.batch.run_reference`, one trial at a time, one guardian at a time
+  through `agent.controller.decide` (what every agent process computes), the world's vehicle
+  model and capture decision: the baseline;
+- engine: `simulator.batch.simulate` on 1000 trials of the same Fig. 5 cell (N = 12,
+  alpha = 0.5, Gamma = 0.9, R_min = 0.3 m, v_max = 1.2 m/s, the sweep's arrival window and
+  hold); the outcomes of the reference's seeds are checked to be identical;
+- map: the whole Fig. 5 map, 20 x 20 orbits x 1000 trials (the infeasible orbits of the grey
+  region are skipped), on every core, as `mosquito sweep fig5 --gamma 0.9` runs it. Goal
+  (issue 6): under 60 s on this 2-core machine.
+
+Figures: trials/s, guardian-steps/s (guardian-ticks integrated per second), the engine/reference
+ratio, CPU seconds (process time of this process and its workers), and the map's wall time
+against the goal. Other processes on the machine slow every figure alike; the ratios hold.
+
+    .venv/bin/python bench/bench_batch.py [--reference 8] [--grid 20] [--trials 1000] [--gamma 0.9]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+def cpu_s() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reference", type=int, default=8, help="trials of the plain loop")
+    ap.add_argument("--engine", type=int, default=1000, help="trials of the engine's cell")
+    ap.add_argument("--grid", type=int, default=20)
+    ap.add_argument("--trials", type=int, default=1000, help="trials per orbit of the map")
+    ap.add_argument("--gamma", type=float, default=0.9)
+    ap.add_argument("--workers", type=int, default=None)
+    a = ap.parse_args()
+
+    import numpy as np
+
+    from agent.config import load_scenario
+    from simulator import batch, reproduce
+    from simulator.sweep import apply_overrides
+
+    base = load_scenario("fig5", {"intruder.gamma": a.gamma})
+    sc = apply_overrides(base, reproduce.orbit_cell(base, 0.3, 1.2, reproduce.FIG_HOLD_S))
+    n = sc.swarm.n
+    print(f"Fig. 5 cell: N = {n}, alpha = {sc.alpha}, Gamma = {a.gamma}, R_min = 0.3 m, "
+          f"v_max = 1.2 m/s, dt = {sc.timing.dt} s, hold {sc.timing.capture_hold_s} s; "
+          f"{os.cpu_count()} cores")
+
+    seeds = batch.trial_seeds(0, a.reference)
+    t0 = time.perf_counter()
+    ref = batch.Outcome.concat([batch.run_reference(sc, int(s)) for s in seeds])
+    t_ref = time.perf_counter() - t0
+    trials = batch.initial_trials(sc, batch.trial_seeds(0, a.engine))
+    t0 = time.perf_counter()
+    eng = batch.simulate(sc, trials)
+    t_eng = time.perf_counter() - t0
+    same = all(np.array_equal(getattr(ref, f), getattr(eng, f)[: a.reference], equal_nan=True)
+               for f in ("captured", "t_capture", "capturer", "t_encounter", "t_end"))
+    rows = [("reference (decide, one trial)", a.reference, ref.guardian_steps, t_ref),
+            ("engine (batch of trials)", a.engine, eng.guardian_steps, t_eng)]
+    print(f"\n{'':32s} {'trials':>7s} {'trials/s':>10s} {'guardian-steps/s':>17s}")
+    for name, k, steps, t in rows:
+        print(f"{name:32s} {k:7d} {k / t:10.1f} {steps / t:17.3g}")
+    print(f"engine / reference: {(a.engine / t_eng) / (a.reference / t_ref):.0f}x trials/s, "
+          f"{(eng.guardian_steps / t_eng) / (ref.guardian_steps / t_ref):.0f}x "
+          f"guardian-steps/s; outcomes of the shared seeds identical: {same}")
+    print(f"P_capture of the cell: {eng.k / eng.n:.3f} ({eng.k}/{eng.n})")
+
+    c0, t0 = cpu_s(), time.perf_counter()
+    r = reproduce.fig5(a.gamma, grid=a.grid, trials=a.trials, workers=a.workers)
+    wall, cpu = time.perf_counter() - t0, cpu_s() - c0
+    cells = sum(x is not None for row in r["p_capture"] for x in row)
+    total = cells * a.trials
+    b = r["best"]
+    print(f"\nFig. 5 map, Gamma = {a.gamma}: {a.grid} x {a.grid} grid, {cells} feasible orbits x "
+          f"{a.trials} trials = {total} trials, N = {n}")
+    print(f"wall {wall:.1f} s, CPU {cpu:.1f} s, {total / wall:.0f} trials/s; goal 60 s: "
+          f"{wall / 60.0:.2f} of it (the reference loop would need "
+          f"{total / (a.reference / t_ref) / 3600:.1f} h)")
+    print(f"max P = {b['p']:.3f} at R_min = {b['r_min']:.3f} m, v_max = {b['v_max']:.3f} m/s "
+          f"(eps {b['eps']:.3f}, omega {b['omega']:.3f})")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

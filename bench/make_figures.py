@@ -1,0 +1,55 @@
+"""Regenerate the reproduction figures of docs/reproduction.md (docs/img/*.png) and their JSON.
+
+Runs exactly the documented sweeps, through the same code as the CLI:
+
+    mosquito sweep fig5 --gamma 0.5 --json OUT/fig5_gamma0.5.json --plot IMG/fig5_gamma0.5.png
+    mosquito sweep fig5 --gamma 0.9 --json OUT/fig5_gamma0.9.json --plot IMG/fig5_gamma0.9.png
+    mosquito sweep fig6 --json OUT/fig6.json --plot IMG/fig6.png
+    mosquito sweep testbed --json OUT/testbed.json --plot IMG/testbed.png
+
+The JSON files (run outputs, with their full configuration and seed) go to OUT (default
+out/figures, not committed); the PNGs to IMG (default docs/img). About 10-20 minutes on 2 cores.
+
+    .venv/bin/python bench/make_figures.py [--img docs/img] [--out out/figures] [--only fig5 ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+RUNS = {
+    "fig5_gamma0.5": ["fig5", "--gamma", "0.5"],
+    "fig5_gamma0.9": ["fig5", "--gamma", "0.9"],
+    "fig6": ["fig6"],
+    "testbed": ["testbed"],
+}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--img", type=Path, default=ROOT / "docs" / "img")
+    ap.add_argument("--out", type=Path, default=ROOT / "out" / "figures")
+    ap.add_argument("--only", nargs="*", choices=sorted(RUNS), default=None)
+    a = ap.parse_args()
+
+    from agent.cli import main as cli
+
+    for name, argv in RUNS.items():
+        if a.only and name not in a.only:
+            continue
+        full = ["sweep", *argv, "--json", str(a.out / f"{name}.json"), "--plot",
+                str(a.img / f"{name}.png")]
+        print("mosquito " + " ".join(full), flush=True)
+        code = cli(full)
+        if code:
+            return code
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
