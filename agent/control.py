@@ -22,12 +22,14 @@ from agent.config import Formation, Scenario
 R2_FLOOR = 1e-12
 
 
-def _norm(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.sum(x * x, axis=-1))
-
-
 def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    return np.sum(x * y, axis=-1)
+    """x . y over the last axis (length 2), written out: the same bits as a sum of the two
+    products, without a reduction's overhead on the agent's tiny arrays."""
+    return x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1]
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(_dot(x, x))
 
 
 def saturate(a: np.ndarray, u_max: float | np.ndarray) -> np.ndarray:
@@ -219,10 +221,14 @@ def guardian_accel(
             swarm = swarm + damp_force(r, v, p.k_damp, p.r_max)  # eq. (15)
         if p.h_des is not None:
             swarm = swarm + angular_force(r, v, p.h_des)  # eq. (16)
-    r_tp = np.asarray(r_target, dtype=float) - r
-    v_tp = np.asarray(v_target, dtype=float) - v
-    pursuit = pursuit_force(r_tp, v_tp, p.c, p.b, p.u_max)  # eq. (5)
-    a = (1.0 - lam) * swarm + lam * pursuit  # eq. (13)
+    if np.all(lam == 0.0):  # nobody pursues: eq. (13) is the swarming bracket, bit for bit
+        shape = np.broadcast_shapes(swarm.shape, lam.shape)
+        a = swarm if swarm.shape == shape else np.broadcast_to(swarm, shape).copy()
+    else:
+        r_tp = np.asarray(r_target, dtype=float) - r
+        v_tp = np.asarray(v_target, dtype=float) - v
+        pursuit = pursuit_force(r_tp, v_tp, p.c, p.b, p.u_max)  # eq. (5)
+        a = (1.0 - lam) * swarm + lam * pursuit  # eq. (13)
     if p.k_avoid > 0 and r_nb is not None and np.size(r_nb) > 0:
         a = a + avoid_force(r, v, r_nb, v_nb, nb_mask, p.k_avoid, p.rho_avoid)  # eq. (14)
     return a
