@@ -15,9 +15,11 @@ The bridge of the paper's testbed (Section IV, Fig. 7). Threads:
   whose command is older than `serial.command_timeout_s` or whose mocap is stale
   (`mocap.timeout_s`); otherwise it repeats the last sticks so the Arduino's 100 ms failsafe
   only fires when the host is really gone. Every change is an Event "failsafe".
-- Telemetry (one thread, off the hot path): GsTelemetry "natnet" (frame, latency, pose,
-  validity), "sticks", "serial" (sequence, bytes, latency), "arduino" (status flags) per vehicle,
-  and the Events of the flight.
+- Telemetry (one thread, off the hot path): GsTelemetry per vehicle: "natnet" per frame (pose,
+  validity, Motive's latency), "serial" per frame written (sequence, bytes, channels, why; for a
+  command also its acceleration, roll, pitch and the NatNet -> serial latency), "arduino" when
+  the status flags change (and every 50th acknowledgement, with the round trip); and the
+  Events of the flight.
 
 Flight phases: WAITING (every vehicle tracked, every agent's liveliness token up) -> arm ->
 TAKEOFF (altitude hold and position hold until every vehicle hovers at z_des) -> MISSION
@@ -153,6 +155,7 @@ class Station:
         self._token = None
         self._threads: list[threading.Thread] = []
         self.last_telemetry_error = ""
+        self._status_seen: dict[int, tuple] = {}
 
     # ---- start-up -------------------------------------------------------------------------------
     def open(self) -> None:
@@ -204,15 +207,23 @@ class Station:
             self._command(v, cmd)
 
     def _on_status(self, vid: int, f, now: float) -> None:
-        self._tq.put(("tele", "arduino", vid, -1, {"seq": f.seq, "flags": int(f.flags),
-                                                   "failsafe": bool(f.flags & 1),
-                                                   "armed": bool(f.flags & 2),
-                                                   "drops": f.arduino_drops}))
+        """Arduino status frames: telemetry when the flags or the drop count change, and for
+        every 50th acknowledgement (one per frame would double the telemetry)."""
+        key = (int(f.flags), f.arduino_drops)
+        k = self._status_seen.get(vid, (None, 0))
+        self._status_seen[vid] = (key, k[1] + 1)
+        if key != k[0] or k[1] % 50 == 0:
+            self._tq.put(("tele", "arduino", vid, -1, {
+                "seq": f.seq, "flags": int(f.flags), "failsafe": bool(f.flags & 1),
+                "armed": bool(f.flags & 2), "drops": f.arduino_drops,
+                "rtt_ms": self.vehicles[vid].link.counts.rtt_ms_last
+                if vid in self.vehicles else None}))
 
     # ---- the command path -----------------------------------------------------------------------
-    def _send(self, v: Vehicle, channels, why: str, frame: int, extra: dict | None = None
-              ) -> int | None:
-        """Write a channels frame (v.lock held); telemetry; returns perf_counter_ns after it."""
+    def _send(self, v: Vehicle, channels, why: str, frame: int, tele: bool = True
+              ) -> tuple[int, bytes, int] | None:
+        """Write a channels frame (v.lock held): (seq, bytes, perf_counter_ns after the write).
+        With `tele`, queue its "serial" telemetry (the command path queues its own)."""
         try:
             seq, raw, t_write = v.link.channels(channels)
         except HardwareError as exc:
@@ -220,11 +231,9 @@ class Station:
             self._tq.put(("event", "serial_error", {"vid": v.spec.id, "error": str(exc)}))
             return None
         v.last_write, v.last_channels = time.monotonic(), tuple(channels)
-        data = {"seq": seq, "bytes": raw.hex(), "channels": list(channels), "why": why}
-        if extra:
-            data.update(extra)
-        self._tq.put(("tele", "serial", v.spec.id, frame, data))
-        return t_write
+        if tele:
+            self._tq.put(("serial", v.spec.id, frame, seq, raw, channels, why, None))
+        return seq, raw, t_write
 
     def _set_failsafe(self, v: Vehicle, reason: str | None) -> None:
         """(v.lock held) Enter or leave the host failsafe; an Event on every change."""
@@ -254,16 +263,18 @@ class Station:
             st = sticks.mix(v.cfg, np.asarray(cmd.acc), pose.yaw, pose.z, pose.vz, v.alt, dt)
             v.alt, v.alt_t = st.alt, pose.t
             arrival = self.arrivals.get(cmd.tick)
-            t_write = self._send(v, st.channels, "command", cmd.tick,
-                                 {"cmd_tick": cmd.tick, "acc": list(cmd.acc)})
-        if t_write is not None and arrival is not None:
+            sent = self._send(v, st.channels, "command", cmd.tick, tele=False)
+        if sent is None:
+            return
+        seq, raw, t_write = sent
+        lat = None
+        if arrival is not None:
             lat = t_write - arrival
             self.latencies_ns.append(lat)
             if len(self.latencies_ns) > 200_000:
                 del self.latencies_ns[:100_000]
-            self._tq.put(("tele", "sticks", v.spec.id, cmd.tick, {
-                "acc": list(cmd.acc), "roll": st.roll, "pitch": st.pitch,
-                "channels": list(st.channels), "latency_ms": lat / 1e6}))
+        self._tq.put(("serial", v.spec.id, cmd.tick, seq, raw, st.channels, "command",
+                      (cmd.acc, st.roll, st.pitch, lat)))
 
     def _hold(self, v: Vehicle, pose: Pose, z_des: float | None, frame: int) -> None:
         """(v.lock held) Position and altitude hold (takeoff, landing)."""
@@ -531,7 +542,17 @@ class Station:
             if item is None:
                 return
             try:
-                if item[0] == "tele":
+                if item[0] == "serial":  # one per frame written: sticks and bytes
+                    _, vid, frame, seq, raw, channels, why, cmd = item
+                    data = {"seq": seq, "bytes": raw.hex(), "channels": list(channels),
+                            "why": why}
+                    if cmd is not None:
+                        acc, roll, pitch, lat = cmd
+                        data.update(acc=list(acc), roll=float(roll), pitch=float(pitch),
+                                    latency_ms=None if lat is None else lat / 1e6)
+                    msg = wire.GsTelemetry(topic="serial", vid=vid, frame=frame, data=data)
+                    self._pub(self.keys.gs("serial", vid)).put(wire.encode(msg))
+                elif item[0] == "tele":
                     _, topic, vid, frame, data = item
                     msg = wire.GsTelemetry(topic=topic, vid=vid, frame=frame, data=data)
                     self._pub(self.keys.gs(topic, vid)).put(wire.encode(msg))

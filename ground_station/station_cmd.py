@@ -79,15 +79,15 @@ def check_links(vcfg) -> int:
             link.arm(True)
             idle = sticks.hold_channels(spec.sticks, spec.sticks.thro.min_us)
             for _ in range(25):  # 0.5 s of throttle-low, centred sticks
-                link.channels(idle)
+                _, _, t_last = link.channels(idle)
                 time.sleep(0.02)
-            time.sleep(0.03)
             res["armed"] = StatusFlag.ARMED in link.flags
             res["following"] = StatusFlag.FAILSAFE not in link.flags
-            t_quiet = time.monotonic()
-            while StatusFlag.FAILSAFE not in link.flags and time.monotonic() - t_quiet < 1.0:
+            # silence since the last frame: the Arduino's failsafe after 100 ms (+ one frame)
+            while StatusFlag.FAILSAFE not in link.flags and \
+                    time.perf_counter_ns() - t_last < 1e9:
                 time.sleep(0.002)
-            res["failsafe_after_ms"] = round((time.monotonic() - t_quiet) * 1e3, 1)
+            res["failsafe_after_ms"] = round((time.perf_counter_ns() - t_last) / 1e6, 1)
             res["failsafe"] = StatusFlag.FAILSAFE in link.flags
             link.arm(False)
             res["rtt_ms_max"] = round(link.counts.rtt_ms_max, 2)

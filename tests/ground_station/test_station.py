@@ -203,7 +203,10 @@ def test_station_bridges_mocap_commands_and_failsafe(rig):
     assert end["reason"] == "mission_end" and end["captured"] is False
     assert end["latency"]["n"] > 20 and end["latency"]["p50_ms"] > 0
     topics = {t.topic for t in tele}
-    assert {"natnet", "serial", "sticks", "arduino"} <= topics
+    assert {"natnet", "serial", "arduino"} <= topics
+    cmd_tele = [t for t in tele if t.topic == "serial" and t.data["why"] == "command"]
+    assert cmd_tele and all(t.data["latency_ms"] > 0 for t in cmd_tele[-5:])
+    assert bytes.fromhex(cmd_tele[-1].data["bytes"])[:2] == b"\xa5\x5a"
     nat = next(t for t in tele if t.topic == "natnet" and t.vid == 0)
     assert nat.data["rigid_body"] == 1 and math.isclose(nat.data["yaw"], YAW[0], abs_tol=1e-6)
     st.stop()
