@@ -23,6 +23,7 @@ import argparse
 import io
 import json
 import os
+import resource
 import signal
 import statistics
 import subprocess
@@ -88,6 +89,12 @@ class Client(threading.Thread):
             self.ready.set()
 
 
+def cpu_s(pid: int) -> float:
+    """User + system CPU time of a process so far [s] (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def one_run(kind: str, n: int, duration: float) -> dict:
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     swarm = f"bfx-{os.getpid()}-{time.monotonic_ns() % 10**9}"
@@ -107,9 +114,17 @@ def one_run(kind: str, n: int, duration: float) -> dict:
                 client.ready.wait(20)
             else:
                 threading.Timer(2.0, lambda: os.kill(viewer.pid, signal.SIGSTOP)).start()
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        c0 = cpu_s(viewer.pid) if viewer is not None else 0.0
         s = run(RunOptions(scenario="fig5", agents=n, seed=1, duration=duration, swarm=swarm,
                            connect=[ep]), log=io.StringIO())
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # world + agents (waited for)
         out.update(ticks_per_s=s["ticks_per_s"], ticks=s["ticks"], lost=s["agents_lost"])
+        ticks = max(1, s["ticks"])
+        out["run_cpu_ms_per_tick"] = round(
+            1e3 * (r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime) / ticks, 3)
+        if viewer is not None and viewer.poll() is None:
+            out["viewer_cpu_ms_per_tick"] = round(1e3 * (cpu_s(viewer.pid) - c0) / ticks, 3)
         if client is not None:
             out["client_messages"] = client.messages
             out["client_mb"] = round(client.bytes / 1e6, 2)
@@ -178,6 +193,11 @@ def main() -> int:
         m = statistics.median(rates[kind])
         print(f"{kind:24s}{m:9.1f}{m / base:8.3f}")
     print("goal: viewer + client within 5 % of baseline (ratio >= 0.95)")
+    for kind in kinds:
+        e = extra.get(kind, {})
+        if "viewer_cpu_ms_per_tick" in e or kind == "baseline":
+            print(f"CPU per tick ({kind}, last repeat): world + agents "
+                  f"{e.get('run_cpu_ms_per_tick')} ms, viewer {e.get('viewer_cpu_ms_per_tick')} ms")
     ex = export_speed(args.agents)
     print(f"\nexport of a {ex['sim_time_s']} s, {args.agents}-agent run: {ex['wall_s']} s "
           f"({ex['speedup']}x simulated time; goal >= 20x), {ex['frames']} frames, "

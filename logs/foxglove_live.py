@@ -13,7 +13,9 @@ never slows the lockstep or the ground station, because:
   every status, event and parameter, commands only around a parameter change
   (`frames.CommandGate`), and renders at most `--rate` frames per second;
 - it builds no scene for a channel nobody subscribed to, and the SDK's WebSocket server keeps at
-  most `--backlog` messages per client, dropping the oldest for a client that does not read.
+  most 256 messages per client, dropping the oldest for a client that does not read;
+- it runs at a lower CPU priority (`--nice 10`): when the cores are busy the swarm's processes
+  run first and the viewer shows fewer frames.
 
 Channels and their contents are those of the export (`logs.foxglove`), so the live view and a
 recorded run look the same. Readiness: once the server listens and the subscriber is declared,
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -37,7 +40,7 @@ from typing import Any
 import msgpack
 
 from agent import wire
-from agent.errors import MosquitoError, TransportError
+from agent.errors import ConfigError, MosquitoError, TransportError
 
 DEFAULT_PORT = 8765
 DEFAULT_HOST = "127.0.0.1"
@@ -67,10 +70,14 @@ def add_foxglove_arg(parser: argparse.ArgumentParser) -> None:
 
 
 def viewer_command(swarm: str, connect: Sequence[str], port: int = DEFAULT_PORT,
-                   host: str = DEFAULT_HOST, scenario: str | None = None) -> list[str]:
+                   host: str = DEFAULT_HOST, scenario: Any = None) -> list[str]:
+    """The viewer's command line. `scenario`: a preset name or TOML path, or a `Scenario` (it
+    then travels as JSON on the command line)."""
     cmd = [sys.executable, "-m", "logs.foxglove_live", "--swarm", swarm, "--port", str(port),
            "--host", host]
-    if scenario is not None:
+    if hasattr(scenario, "to_dict"):
+        cmd += ["--scenario-json", json.dumps(scenario.to_dict())]
+    elif scenario is not None:
         cmd += ["--scenario", str(scenario)]
     for ep in connect:
         cmd += ["--connect", ep]
@@ -78,11 +85,12 @@ def viewer_command(swarm: str, connect: Sequence[str], port: int = DEFAULT_PORT,
 
 
 def spawn_viewer(swarm: str, connect: Sequence[str] | str, port: int = DEFAULT_PORT,
-                 host: str = DEFAULT_HOST, scenario: str | None = None,
+                 host: str = DEFAULT_HOST, scenario: Any = None,
                  **popen_kw: Any) -> subprocess.Popen:
     """Start the viewer as a child process (stdout/stderr inherited unless given).
 
-    `scenario`: a preset name or TOML path, for the rho_p / rho_a rings (default: fig5's).
+    `scenario`: a preset name, a TOML path or a `Scenario`, for the rho_p / rho_a rings
+    (default: fig5's).
     Wait for it with `wait_viewer` (its liveliness token); stop it with SIGINT (or
     `stop_viewer`). `popen_kw` go to `subprocess.Popen` (e.g. `start_new_session=True`).
     """
@@ -204,7 +212,7 @@ class Viewer:
     """Serves one swarm to Foxglove; `run(stop)` blocks until `stop` is set."""
 
     def __init__(self, session, swarm: str, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
-                 rate_hz: float = 30.0, backlog: int = 256, ring: int = 8192,
+                 rate_hz: float = 20.0, backlog: int = 256, ring: int = 8192,
                  scenario=None) -> None:
         import foxglove
         import zenoh
@@ -327,20 +335,35 @@ def add_view_args(parser: argparse.ArgumentParser) -> None:
                         help=f"WebSocket port (default {DEFAULT_PORT}; 0: any free port)")
     parser.add_argument("--host", default=DEFAULT_HOST,
                         help=f"address to serve on (default {DEFAULT_HOST}; 0.0.0.0: all)")
-    parser.add_argument("--scenario", default=None, metavar="NAME_OR_FILE",
-                        help="draw with this scenario's rho_p, rho_a (default: fig5's ranges)")
-    parser.add_argument("--rate", type=float, default=30.0, metavar="HZ",
-                        help="at most this many scene updates per second (default 30)")
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--scenario", default=None, metavar="NAME_OR_FILE",
+                   help="draw with this scenario's rho_p, rho_a (default: fig5's ranges)")
+    g.add_argument("--scenario-json", default=None, metavar="JSON",
+                   help="the same, as Scenario.to_dict() JSON (what spawn_viewer passes)")
+    parser.add_argument("--rate", type=float, default=20.0, metavar="HZ",
+                        help="at most this many scene updates per second (default 20)")
+    parser.add_argument("--nice", type=int, default=10, metavar="N",
+                        help="lower this process's CPU priority by N (default 10; 0: keep): "
+                             "the swarm's processes come first, the viewer drops frames")
 
 
 def serve(args: argparse.Namespace, session_factory) -> int:
     """Run a viewer until SIGINT/SIGTERM (the handler of `mosquito view`)."""
-    from agent.config import load_scenario
+    from agent.config import load_scenario, scenario_from_dict
 
     wire.check_name("swarm name", args.swarm)
     if not 0 < args.rate <= 1000:
         raise TransportError(f"--rate {args.rate} must be in (0, 1000] Hz")
+    if not 0 <= args.nice <= 19:
+        raise TransportError(f"--nice {args.nice} must be in 0..19")
+    if args.nice:
+        os.nice(args.nice)
     scenario = load_scenario(args.scenario) if args.scenario else None
+    if args.scenario_json:
+        try:
+            scenario = scenario_from_dict(json.loads(args.scenario_json))
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"--scenario-json is not JSON ({exc.msg})") from None
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

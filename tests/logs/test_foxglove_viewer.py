@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from agent import wire
+from agent.config import load_scenario
 from agent.errors import TransportError
 from agent.transport import free_tcp_port, make_config, open_session
 from logs.foxglove_live import (
@@ -82,7 +83,7 @@ def test_add_foxglove_arg():
 def test_spawn_wait_and_stop_a_viewer(swarm_name):
     ep = endpoint()
     with open_session(make_config("router", listen=[ep])) as router:
-        proc = spawn_viewer(swarm_name, ep, port=free_tcp_port(), scenario="static",
+        proc = spawn_viewer(swarm_name, ep, port=free_tcp_port(), scenario=load_scenario("static"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True)
         try:
