@@ -296,14 +296,10 @@ class Viewer:
         self.stats.rendered += 1
 
     def run(self, stop: threading.Event) -> None:
-        next_render = time.monotonic()
-        while not stop.is_set():
+        """Wake once per render period: drain, decode what is worth it, render the newest."""
+        while not stop.wait(self.period):
             self.step()
-            now = time.monotonic()
-            if now >= next_render:
-                self.render()
-                next_render = now + self.period
-            stop.wait(max(0.001, min(self.period / 2, next_render - time.monotonic())))
+            self.render()
         self.stats.dropped = dict(self.drops.counts)
 
     def close(self) -> None:
