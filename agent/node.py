@@ -49,7 +49,8 @@ from agent.perception import Phase
 
 READY, PARAM, END, STOP = range(4)
 
-#: every counter a status carries (always present), besides dropped_<reason|topic> and param_seq
+#: every counter a status carries (always present), besides dropped_<reason|topic>, param_seq
+#: (the last live parameter applied) and param_refused_seq (the last one refused)
 COUNTERS = (
     "received",  # pose samples delivered by the cell subscriptions
     "clocks",  # clock messages received
@@ -94,6 +95,7 @@ class AgentNode:
         self.live = LiveParams.of(scenario)
         self.law = self.live.law(scenario)
         self._gains: dict[str, float] = {}
+        self.refused_seq = 0
         self.phase = Phase.SWARMING
         self.tick = -1
         self.subscribed: frozenset[wire.Cell] = frozenset()
@@ -241,7 +243,9 @@ class AgentNode:
             self.live = self.live.applied(self.scenario, p.name, p.value, p.seq)
         except ConfigError as exc:
             self.c["params_rejected"] += 1
+            self.refused_seq = p.seq
             print(f"agent {self.gid}: live parameter refused: {exc}", file=self.log)
+            self.publish_status()  # tells `mosquito param` at once
             return
         self.law = self.live.law(self.scenario)
         self._gains = dict(self.live.gains)
@@ -329,6 +333,7 @@ class AgentNode:
             out["dropped"] = self.drops.total
         out.update(self.c)
         out["param_seq"] = self.live.seq
+        out["param_refused_seq"] = self.refused_seq
         return {k: int(v) for k, v in out.items()}
 
     def publish_status(self) -> wire.Status:

@@ -3,8 +3,8 @@
 Publishes one `Param` (sequence number: the wall clock in ns, so it increases across senders)
 on `Keys.param(name)` and waits until every agent whose liveliness token is up has reported,
 in a status message, a `param_seq` at least that high (agents publish a status when they apply
-one, from their next tick). Agents refuse a value the scenario rules forbid (eq. (3) on c, ...)
-and say so on their stderr; this command then reports who did not apply it.
+one, from their next tick). Agents refuse a value the scenario rules forbid (eq. (3) on c, ...),
+say so on their stderr and report its seq as `param_refused_seq`; this command then names them.
 """
 
 from __future__ import annotations
@@ -56,22 +56,30 @@ def send_param(args: argparse.Namespace) -> int:
         seq = time.time_ns()
         session.put(keys.param(args.name), wire.encode(wire.Param(args.name, value, seq)))
         applied: set[int] = set()
+        refused: set[int] = set()
         deadline = time.monotonic() + args.timeout
-        while applied < agents and time.monotonic() < deadline:
+        while (applied | refused) < agents and time.monotonic() < deadline:
             sample = statuses.try_recv()
             if sample is None:
                 time.sleep(0.01)  # polling our own channel
                 continue
             st = wire.DropCounter().decode_or_count("status", sample.payload.to_bytes())
-            if st is not None and st.counters.get("param_seq", 0) >= seq:
+            if st is None:
+                continue
+            if st.counters.get("param_seq", 0) >= seq:
                 applied.add(st.id)
+            elif st.counters.get("param_refused_seq", 0) == seq:
+                refused.add(st.id)
         shown = "none" if value is None else f"{value:g}"
         print(f"mosquito param: {args.name} = {shown} applied by {len(applied & agents)} of "
               f"{len(agents)} agents (seq {seq})", flush=True)
+        if refused & agents:
+            raise RunError(f"agents {sorted(refused & agents)} refused {args.name} = {shown} "
+                           "(see their stderr: a scenario rule such as eq. (3))")
         missing = sorted(agents - applied)
         if missing:
             raise RunError(f"agents {missing} did not apply {args.name} within {args.timeout} s "
-                           "(refused, see their stderr, or not answering)")
+                           "(not answering)")
         return 0
     finally:
         session.close()

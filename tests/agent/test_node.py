@@ -173,9 +173,15 @@ def test_live_parameters_apply_from_the_next_tick_and_bad_ones_are_refused(hub, 
     assert cmd.h_des == -0.5 and cmd.param_seq > 0
     assert not np.allclose(cmd.acc, first.acc)  # eq. (16) turned the other way
     r = _param(hub, "c", "50")  # eq. (3): c < u_max / rho_a = 10
-    assert r.returncode == 2 and "did not apply" in r.stderr
-    r = _param(hub, "k_avoid", "1.5")
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 2 and "refused c = 50" in r.stderr
+    seq = cmd.param_seq + 1  # straight on the wire this time; the agent acknowledges by status
+    acks = queue.Queue()
+    sub = hub.s.declare_subscriber(hub.keys.status(0), zenoh.handlers.Callback(
+        lambda smp: acks.put(wire.decode("status", smp.payload.to_bytes())), indirect=False))
+    hub.s.put(hub.keys.param("k_avoid"), wire.encode(wire.Param("k_avoid", 1.5, seq)))
+    while acks.get(timeout=20).counters["param_seq"] != seq:
+        pass
+    sub.undeclare()
     cmd2 = hub.tick(2, bodies)
     assert cmd2.gains == {"k_avoid": 1.5} and cmd2.h_des == -0.5 and cmd2.param_seq > cmd.param_seq
     c = _final(p)["counters"]
