@@ -167,7 +167,7 @@ class _PpmInput:
                 self.counts["bad_ppm"] += 1
 
 
-class _SimSource:
+class SimSource:
     """A simulator run of the scenario, every guardian in-process (no PPM input)."""
 
     def __init__(self, scenario, seed: int) -> None:
@@ -232,7 +232,7 @@ def main(args) -> int:
         if scenario.swarm.n != len(vcfg.vehicles):
             from agent.config import with_overrides
             scenario = with_overrides(scenario, {"swarm.n": len(vcfg.vehicles)})
-        source = _SimSource(scenario, seed)
+        source = SimSource(scenario, seed)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
