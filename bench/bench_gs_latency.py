@@ -42,7 +42,7 @@ GOAL_P99_MS = 2.0
 def one_run(scenario_file: Path, rate: float, duration: float, bypass: bool, seed: int) -> dict:
     args = argparse.Namespace(scenario=str(scenario_file), seed=seed, duration=duration,
                               vehicles="testbed", rate=rate, multicast=False, no_intruder=False,
-                              bypass_agents=bypass, logs=None, json=True)
+                              bypass_agents=bypass, logs=None, json=True, record=None)
     hil = Hil(args, log=open("/dev/null", "w"))  # noqa: SIM115
     with tempfile.TemporaryDirectory(prefix="bench-gs-") as tmp:
         hil.log_dir = Path(tmp)

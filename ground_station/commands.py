@@ -89,6 +89,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="benchmark baseline: no agent processes, zero commands on every frame")
     p.add_argument("--logs", default=None, metavar="DIR",
                    help="keep every process's stdout/stderr in DIR")
+    p.add_argument("--record", default=None, metavar="PATH",
+                   help="record every sample (poses, commands, ground-station telemetry, "
+                   "events) to this MCAP file")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(handler=_hil)
 

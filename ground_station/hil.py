@@ -132,6 +132,27 @@ class Hil:
                 raise RunError(f"hil: timed out after {timeout:.0f} s waiting for {what}")
             time.sleep(0.02)  # polling our own files and ring channel
 
+    def _record(self, path: Path, scenario_file: Path) -> Child:
+        """Start `logs.recorder` on the swarm and wait for its token."""
+        import socket as _socket
+
+        from agent import __version__
+
+        if path.exists():
+            raise RunError(f"--record {path} exists; give a new file name")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = self.log_dir / "metadata.json"
+        meta.write_text(json.dumps({
+            "scenario": self.scenario.to_dict(), "seed": self.scenario.seed, "swarm": self.swarm,
+            "agents": self.n, "mode": "hil", "package_version": __version__,
+            "host": _socket.gethostname(), "endpoint": self.endpoint, "command": sys.argv,
+            "started_unix_s": time.time()}, indent=1))
+        rec = self._start("recorder", ["-m", "logs.recorder", "--swarm", self.swarm, "--out",
+                                       str(path), "--metadata-json", str(meta), "--connect",
+                                       self.endpoint])
+        self._wait("the recorder", lambda: self.keys.alive("recorder", 0) in self.tokens, [rec])
+        return rec
+
     @staticmethod
     def _line(child: Child, event: str) -> dict | None:
         return next((x for x in child.json_lines() if x.get("event") == event), None)
@@ -142,6 +163,9 @@ class Hil:
         scenario_file = self.log_dir / "scenario.toml"
         scenario_file.write_text(scenario_toml(s))
         self._open()
+        recorder = None
+        if a.record is not None:
+            recorder = self._record(Path(a.record), scenario_file)
         data_port = _free_udp_port()
         transport = "multicast" if a.multicast else "unicast"
         rate = a.rate or 1.0 / s.timing.dt
@@ -190,11 +214,16 @@ class Hil:
         summary = (gs.json_lines() or [{}])[-1]
         if not summary:
             raise RunError(f"hil: the ground station printed no summary:\n{gs.stderr_tail()}")
-        codes = stop_all(self.children)
+        others = [c for c in self.children if c is not recorder]
+        codes = stop_all(others)
+        if recorder is not None:  # last, so it has everything
+            codes.append(stop_all([recorder])[0])
+            others.append(recorder)
+            summary["record"] = (recorder.json_lines() or [{}])[-1]
         summary["hil"] = {"startup_s": startup_s, "wall_s": time.monotonic() - t_start,
                           "rate_hz": rate, "transport": transport, "swarm": self.swarm,
                           "exit_codes": {c.name: code for c, code in
-                                         zip(self.children, codes, strict=True)},
+                                         zip(others, codes, strict=True)},
                           "plant": (self._line(plant, "end") or {}).get("counts", {})}
         return summary
 

@@ -25,7 +25,8 @@ Flight phases: WAITING (every vehicle tracked, every agent's liveliness token up
 TAKEOFF (altitude hold and position hold until every vehicle hovers at z_des) -> MISSION
 (t = 0: the agents' commands fly the vehicles, the referee decides capture; `run_start` and at
 the end `run_end`, which also stops the agents) -> LANDING (a slow descent, then throttle cut and
-disarm) -> DONE. Times on the wire are mocap time, seconds since the first frame.
+disarm) -> DONE. Times on the wire (poses, clocks, events) are mocap time, seconds since the
+first frame; events also carry `mission_t`, and the summary reports mission time.
 """
 
 from __future__ import annotations
@@ -558,16 +559,21 @@ class Station:
                     self._pub(self.keys.gs(topic, vid)).put(wire.encode(msg))
                 else:
                     _, kind, data = item
-                    t = self.t_now - (self.t0 or 0.0)
+                    t = self.t_now  # the poses' clock: mocap time since the first frame
+                    data = dict(data)
+                    data.setdefault("mission_t", None if self.t0 is None else t - self.t0)
                     ev = wire.Event(kind=kind, tick=int(data.get("frame", -1)), t=t, src="gs",
                                     data=_plain(data))
                     self._pub(self.keys.event(kind)).put(wire.encode(ev))
                     if kind in ("capture", "failsafe", "run_end", "serial_error"):
-                        shown = {k: v for k, v in data.items() if k != "latency_ms"}
+                        shown = {k: v for k, v in data.items()
+                                 if k not in ("latency_ms", "mission_t", "frame")}
                         if kind == "run_end":
                             shown = {k: shown.get(k) for k in ("captured", "capturer",
                                                                 "t_capture_s", "reason")}
-                        print(f"ground-station: t = {t:.2f} s: {kind} {shown}", file=self.log,
+                        mt = data["mission_t"]
+                        when = f"mission t = {mt:.2f} s" if mt is not None else f"t = {t:.2f} s"
+                        print(f"ground-station: {when}: {kind} {shown}", file=self.log,
                               flush=True)
                 self.c["telemetry"] += 1
             except Exception as exc:  # never let telemetry take the station down

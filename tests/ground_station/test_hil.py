@@ -35,8 +35,10 @@ def test_hil_loop_captures_as_the_simulation_does(procs, tmp_path):
     ref = run_batch(scenario, np.array([SEED]))
     assert ref.captured[0] and ref.capturer[0] == 0  # the premise of this test
 
+    record = tmp_path / "hil.mcap"
     p = procs.start(["agent.cli", "hil", "--scenario", str(path), "--seed", str(SEED),
-                     "--json", "--logs", str(tmp_path / "logs")], text=True)
+                     "--json", "--logs", str(tmp_path / "logs"), "--record", str(record)],
+                    text=True)
     out, err = p.communicate(timeout=180)
     assert p.returncode == 0, err[-3000:]
     s = json.loads(out.strip().splitlines()[-1])
@@ -61,3 +63,15 @@ def test_hil_loop_captures_as_the_simulation_does(procs, tmp_path):
     assert s["latency"]["n"] >= 5 * 200  # a command per vehicle per frame, nearly
     assert s["hil"]["plant"]["ppm"] > 0
     assert all(code in (0, -2, 130) for code in s["hil"]["exit_codes"].values()), s["hil"]
+    # everything the ground station received and sent is on Zenoh: the recorder has it
+    from mcap.reader import make_reader
+
+    with open(record, "rb") as f:
+        summary = make_reader(f).get_summary()
+    counts = {summary.channels[cid].topic.split("/", 2)[2]: n
+              for cid, n in summary.statistics.channel_message_counts.items()}
+    for vid in range(5):
+        assert counts[f"gs/natnet/{vid}"] > 200 and counts[f"gs/serial/{vid}"] > 200
+        assert counts[f"cmd/{vid}"] > 100
+    assert counts["event/capture"] == 1 and counts["event/run_start"] == 1
+    assert s["record"]["received"] == s["record"]["written"]

@@ -186,7 +186,10 @@ def test_station_bridges_mocap_commands_and_failsafe(rig):
         command(0, (0.0, 0.5), clocks[-1].tick)
         command(2, (0.0, 0.0), clocks[-1].tick)
         time.sleep(0.02)
-    fails = [e.data for e in events[n_before:] if e.kind == "failsafe" and e.data["on"]]
+    fails = [{k: e.data[k] for k in ("vid", "on", "reason")} for e in events[n_before:]
+             if e.kind == "failsafe" and e.data["on"]]
+    assert all(e.data["mission_t"] == pytest.approx(e.t - start.data["t0"])
+               for e in events[n_before:])
     assert {"vid": 1, "on": True, "reason": "command"} in fails
     assert {"vid": 2, "on": True, "reason": "mocap"} in fails
     assert not any(d["vid"] == 0 for d in fails), fails
