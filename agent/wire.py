@@ -537,11 +537,11 @@ def _v_pose(cls: type, d: dict) -> PoseCell:
         raise WireError(f"{t}.valid must be empty or one flag per body")
     if not all(isinstance(v, bool) for v in valid):
         raise WireError(f"{t}.valid must hold booleans")
-    return PoseCell(src=_str(t, "src", d["src"]), tick=_int(t, "tick", d["tick"]),
-                    t=_float(t, "t", d["t"]), cell=_ints(t, "cell", d["cell"], 2), ids=ids,
-                    kinds=kinds, pos=_array(t, "pos", d["pos"], n),
-                    vel=_array(t, "vel", d["vel"], n), valid=tuple(valid),
-                    stamp=_stamp(cls, d))
+    return _make(PoseCell, {
+        "src": _str(t, "src", d["src"]), "tick": _int(t, "tick", d["tick"]),
+        "t": _float(t, "t", d["t"]), "cell": _ints(t, "cell", d["cell"], 2), "ids": ids,
+        "kinds": kinds, "pos": _array(t, "pos", d["pos"], n), "vel": _array(t, "vel", d["vel"], n),
+        "valid": tuple(valid), "stamp": _stamp(cls, d)})
 
 
 def _v_clock(cls: type, d: dict) -> Clock:
@@ -551,26 +551,42 @@ def _v_clock(cls: type, d: dict) -> Clock:
                  live=_ints(t, "live", d.get("live", [])), stamp=_stamp(cls, d))
 
 
+def _make(cls: type, fields_: dict) -> Any:
+    """A frozen message without its field-by-field __init__ (validated fields only): the hot
+    path of decoding pose cells and commands."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields_)
+    return obj
+
+
+def _triples(topic: str, name: str, x: Any) -> tuple[tuple[int, int, int], ...]:
+    if type(x) is list and all(type(c) is list and len(c) == 3 and type(c[0]) is int
+                               and type(c[1]) is int and type(c[2]) is int for c in x):
+        return tuple(map(tuple, x))  # fast path
+    if not isinstance(x, list | tuple):
+        raise WireError(f"{topic}.{name} must be a list of [cx, cy, tick]")
+    return tuple(_ints(topic, name, c, 3) for c in x)
+
+
 def _v_cmd(cls: type, d: dict) -> Command:
     d, t = _fields(cls, d), cls.TOPIC
     acc = d["acc"]
     if not isinstance(acc, list | tuple) or len(acc) != 2:
         raise WireError(f"{t}.acc must be [ax, ay]")
-    inputs = d["inputs"]
-    if not isinstance(inputs, list | tuple):
-        raise WireError(f"{t}.inputs must be a list of [cx, cy, tick]")
-    return Command(id=_int(t, "id", d["id"]), tick=_int(t, "tick", d["tick"]),
-                   t=_float(t, "t", d["t"]),
-                   acc=(_float(t, "acc", acc[0]), _float(t, "acc", acc[1])),
-                   phase=_int(t, "phase", d["phase"]),
-                   target=_opt_int(t, "target", d["target"]),
-                   inputs=tuple(_ints(t, "inputs", c, 3) for c in inputs),
-                   known_in=_ints(t, "known_in", d["known_in"]),
-                   target_in=_opt_int(t, "target_in", d["target_in"]),
-                   param_seq=_int(t, "param_seq", d["param_seq"]),
-                   h_des=_opt_float(t, "h_des", d["h_des"]), stamp=_stamp(cls, d),
-                   gains={k: _float(t, "gains", v)
-                          for k, v in _map(t, "gains", d.get("gains", {})).items()})
+    gains = d.get("gains", {})
+    return _make(Command, {
+        "id": _int(t, "id", d["id"]), "tick": _int(t, "tick", d["tick"]),
+        "t": _float(t, "t", d["t"]),
+        "acc": (_float(t, "acc", acc[0]), _float(t, "acc", acc[1])),
+        "phase": _int(t, "phase", d["phase"]), "target": _opt_int(t, "target", d["target"]),
+        "inputs": _triples(t, "inputs", d["inputs"]),
+        "known_in": _ints(t, "known_in", d["known_in"]),
+        "target_in": _opt_int(t, "target_in", d["target_in"]),
+        "param_seq": _int(t, "param_seq", d["param_seq"]),
+        "h_des": _opt_float(t, "h_des", d["h_des"]), "stamp": _stamp(cls, d),
+        "gains": {k: _float(t, "gains", v) for k, v in _map(t, "gains", gains).items()}
+        if gains else {},
+    })
 
 
 def _v_status(cls: type, d: dict) -> Status:
