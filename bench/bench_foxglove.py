@@ -8,8 +8,9 @@ hosts), in interleaved repeats of:
   client subscribed to every channel and reading;
 - viewer + stuck client: the viewer with a client that subscribes to every channel and never
   reads (its socket fills; the SDK drops for it);
-- viewer stopped (with --sigstop): the viewer process SIGSTOPped once the run starts (a stuck
-  process, not just a stuck client): reported, not a goal.
+- viewer stopped (with --sigstop): the viewer process SIGSTOPped 2 s in (a frozen process, not
+  just a stuck client), with and without the router's `viewer_qos` rule (samples to the viewer
+  with congestion control DROP; every other kind has it too, as the launcher would).
 
 Goal (issue 8): ticks/s with a connected viewer within 5 % of the baseline. Export: a recorded
 12-agent run of 20 s simulated, `logs.foxglove_export.export`; goal >= 20x simulated time.
@@ -37,7 +38,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from agent.transport import free_tcp_port, make_config, open_session  # noqa: E402
-from logs.foxglove_live import viewer_command, wait_viewer  # noqa: E402
+from logs.foxglove_live import viewer_command, viewer_qos, viewer_zid, wait_viewer  # noqa: E402
 from simulator.launcher import RunOptions, run  # noqa: E402
 
 
@@ -98,17 +99,18 @@ def cpu_s(pid: int) -> float:
 def one_run(kind: str, n: int, duration: float) -> dict:
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     swarm = f"bfx-{os.getpid()}-{time.monotonic_ns() % 10**9}"
-    router = open_session(make_config("router", listen=[ep]))
+    port = free_tcp_port()
+    rule = viewer_qos([viewer_zid(swarm, port)]) if "no QoS rule" not in kind else None
+    router = open_session(make_config("router", listen=[ep], extra=rule))
     viewer = client = None
     out: dict = {}
     try:
         if kind != "baseline":
-            port = free_tcp_port()
             viewer = subprocess.Popen(viewer_command(swarm, [ep], port, scenario="fig5"),
                                       cwd=ROOT, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.PIPE, start_new_session=True)
             wait_viewer(router, swarm, timeout=30, proc=viewer)
-            if kind != "viewer stopped":
+            if not kind.startswith("viewer stopped"):
                 client = Client(port, read=(kind == "viewer + client"))
                 client.start()
                 client.ready.wait(20)
@@ -174,7 +176,7 @@ def main() -> int:
     args = ap.parse_args()
     kinds = ["baseline", "viewer + client", "viewer + stuck client"]
     if args.sigstop:
-        kinds.append("viewer stopped")
+        kinds += ["viewer stopped", "viewer stopped, no QoS rule"]
     rates: dict[str, list[float]] = {k: [] for k in kinds}
     extra: dict[str, dict] = {}
     for r in range(args.repeat):
@@ -188,10 +190,10 @@ def main() -> int:
     base = statistics.median(rates["baseline"])
     print(f"\nlockstep, N = {args.agents}, {args.duration:g} s fig5, median of "
           f"{args.repeat} (interleaved):")
-    print(f"{'':24s}{'ticks/s':>9s}{'ratio':>8s}")
+    print(f"{'':30s}{'ticks/s':>9s}{'ratio':>8s}  agents lost (last repeat)")
     for kind in kinds:
         m = statistics.median(rates[kind])
-        print(f"{kind:24s}{m:9.1f}{m / base:8.3f}")
+        print(f"{kind:30s}{m:9.1f}{m / base:8.3f}  {len(extra[kind]['lost'])}")
     print("goal: viewer + client within 5 % of baseline (ratio >= 0.95)")
     for kind in kinds:
         e = extra.get(kind, {})

@@ -96,7 +96,6 @@ def _animate(args: argparse.Namespace) -> int:
 
 
 def _view(args: argparse.Namespace) -> int:
-    from agent.transport import session_from_args
     from logs.foxglove_live import serve
 
-    return serve(args, session_from_args)
+    return serve(args)

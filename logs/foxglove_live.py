@@ -20,12 +20,17 @@ never slows the lockstep or the ground station, because:
 Channels and their contents are those of the export (`logs.foxglove`), so the live view and a
 recorded run look the same. Readiness: once the server listens and the subscriber is declared,
 the liveliness token `mosquito/<swarm>/alive/viewer/0` is declared and one line is printed:
-``foxglove viewer: ws://HOST:PORT (swarm NAME)``. SIGINT or SIGTERM stop it.
+``foxglove viewer: ws://HOST:PORT (swarm NAME, zenoh id ZID)``. SIGINT or SIGTERM stop it.
+
+Its Zenoh id is `viewer_zid(swarm, port)` unless `--zid` says otherwise, so that the router can
+carry the `viewer_qos` rule: samples to the viewer go with congestion control DROP, and a frozen
+viewer process cannot stall publishers that use BLOCK (the world and the agents do).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import signal
@@ -125,6 +130,24 @@ def stop_viewer(proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
             proc.kill()
             proc.wait(timeout=timeout)
     return proc.returncode
+
+
+def viewer_zid(swarm: str, port: int = DEFAULT_PORT) -> str:
+    """The Zenoh id the viewer of `swarm` serving on `port` uses (32 hex digits)."""
+    return hashlib.sha256(f"mosquito-viewer/{swarm}/{port}".encode()).hexdigest()[:32]
+
+
+def viewer_qos(zids: Sequence[str]) -> dict[str, object]:
+    """Router config (a `make_config(extra=...)` entry) that sends the viewers every sample with
+    congestion control DROP, whatever the publisher asked for.
+
+    The world and the agents publish with BLOCK. A viewer process that is frozen (SIGSTOP, a
+    debugger, Ctrl-Z) stops reading its link; with BLOCK the router would wait for that link and
+    stall the whole swarm (measured: agents declared lost). With this rule on the router,
+    only the viewer loses samples."""
+    return {"qos/network": [{
+        "id": "mosquito-viewers-drop", "zids": list(zids), "messages": ["put", "delete"],
+        "flows": ["egress"], "overwrite": {"congestion_control": "drop"}}]}
 
 
 # ---- conflation ------------------------------------------------------------------------------
@@ -311,7 +334,7 @@ class Viewer:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from agent.transport import add_transport_args, session_from_args
+    from agent.transport import add_transport_args
 
     parser = argparse.ArgumentParser(prog="python -m logs.foxglove_live",
                                      description=__doc__.split("\n\n")[0])
@@ -319,7 +342,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_transport_args(parser)
     args = parser.parse_args(argv)
     try:
-        return serve(args, session_from_args)
+        return serve(args)
     except MosquitoError as exc:
         print(f"foxglove viewer: error: {exc}", file=sys.stderr)
         return 2
@@ -338,14 +361,18 @@ def add_view_args(parser: argparse.ArgumentParser) -> None:
                    help="the same, as Scenario.to_dict() JSON (what spawn_viewer passes)")
     parser.add_argument("--rate", type=float, default=20.0, metavar="HZ",
                         help="at most this many scene updates per second (default 20)")
+    parser.add_argument("--zid", default="auto", metavar="HEX|auto|none",
+                        help="Zenoh id of this session (auto: viewer_zid(swarm, port), which a "
+                             "router's viewer_qos rule names; none: a random one)")
     parser.add_argument("--nice", type=int, default=10, metavar="N",
                         help="lower this process's CPU priority by N (default 10; 0: keep): "
                              "the swarm's processes come first, the viewer drops frames")
 
 
-def serve(args: argparse.Namespace, session_factory) -> int:
+def serve(args: argparse.Namespace) -> int:
     """Run a viewer until SIGINT/SIGTERM (the handler of `mosquito view`)."""
     from agent.config import load_scenario, scenario_from_dict
+    from agent.transport import session_from_args
 
     wire.check_name("swarm name", args.swarm)
     if not 0 < args.rate <= 1000:
@@ -363,13 +390,14 @@ def serve(args: argparse.Namespace, session_factory) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    session = session_factory(args)
+    zid = viewer_zid(args.swarm, args.port) if args.zid == "auto" else args.zid
+    session = session_from_args(args, extra={"id": zid} if zid != "none" else None)
     try:
         viewer = Viewer(session, args.swarm, args.host, args.port, rate_hz=args.rate,
                         scenario=scenario)
         try:
-            print(f"foxglove viewer: ws://{args.host}:{viewer.port} (swarm {args.swarm})",
-                  flush=True)
+            print(f"foxglove viewer: ws://{args.host}:{viewer.port} (swarm {args.swarm}, zenoh "
+                  f"id {session.info.zid()})", flush=True)
             viewer.run(stop)
         finally:
             viewer.close()

@@ -26,7 +26,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from agent import wire
 from agent.transport import free_tcp_port, make_config, open_session
 from logs.foxglove_export import export
-from logs.foxglove_live import viewer_command
+from logs.foxglove_live import viewer_command, viewer_qos, viewer_zid
 from logs.reader import open_log
 from tests.logs.foxglove_runs import entity, meta_of, read_export, start_swarm, wait_token
 from tests.support import ROOT, Procs, endpoint, unique_swarm
@@ -112,12 +112,14 @@ def _run(tmp, name: str, with_viewer: bool) -> dict:
     swarm = unique_swarm(name)
     out = tmp / f"{name}.mcap"
     procs = Procs()
-    router = open_session(make_config("router", listen=[ep]))
+    port = free_tcp_port()
+    # as the launcher hosts it: samples to the viewer with congestion control DROP
+    router = open_session(make_config("router", listen=[ep],
+                                      extra=viewer_qos([viewer_zid(swarm, port)])))
     result: dict = {"out": out, "swarm": swarm}
     clients: list[Client] = []
     try:
         def viewer() -> None:
-            port = free_tcp_port()
             # --rate 200: scenes at about every tick, so the stuck client's socket fills
             v = procs.start([*viewer_command(swarm, [ep], port, scenario="static")[2:],
                              "--rate", "200"], stdout=None, stderr=None)

@@ -19,6 +19,8 @@ from logs.foxglove_live import (
     add_foxglove_arg,
     spawn_viewer,
     stop_viewer,
+    viewer_qos,
+    viewer_zid,
     wait_viewer,
 )
 from tests.support import ROOT, endpoint
@@ -82,14 +84,17 @@ def test_add_foxglove_arg():
 
 def test_spawn_wait_and_stop_a_viewer(swarm_name):
     ep = endpoint()
-    with open_session(make_config("router", listen=[ep])) as router:
-        proc = spawn_viewer(swarm_name, ep, port=free_tcp_port(), scenario=load_scenario("static"),
+    port = free_tcp_port()
+    rule = viewer_qos([viewer_zid(swarm_name, port)])
+    with open_session(make_config("router", listen=[ep], extra=rule)) as router:
+        proc = spawn_viewer(swarm_name, ep, port=port, scenario=load_scenario("static"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True)
         try:
             wait_viewer(router, swarm_name, timeout=30, proc=proc)
             line = proc.stdout.readline().decode()
-            assert line.startswith("foxglove viewer: ws://127.0.0.1:")
+            assert line.startswith(f"foxglove viewer: ws://127.0.0.1:{port} ")
+            assert f"zenoh id {viewer_zid(swarm_name, port)})" in line
         finally:
             code = stop_viewer(proc)
         assert code == 0
