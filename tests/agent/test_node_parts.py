@@ -139,3 +139,16 @@ def test_live_parameters_validate_and_rebuild_the_law():
         live.applied(s, "b", 1.0, 6)
     with pytest.raises(ConfigError, match="cannot be changed live"):
         live.applied(s, "rho_avoid", 1.0, 8)
+
+
+def test_the_agent_process_imports_only_the_agent_package():
+    """It must run unchanged on a vehicle's onboard computer (DESIGN.md, Processes)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, agent.__main__, agent.node, agent.pose_server, agent.transport; "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & "
+            "{'simulator', 'logs', 'ground_station', 'matplotlib', 'mcap'}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, check=True)
+    assert out.stdout.strip() == "[]"
