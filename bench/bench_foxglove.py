@@ -8,7 +8,7 @@ hosts), in interleaved repeats of:
   client subscribed to every channel and reading;
 - viewer + stuck client: the viewer with a client that subscribes to every channel and never
   reads (its socket fills; the SDK drops for it);
-- viewer stopped (with --sigstop): the viewer process SIGSTOPped 2 s in (a frozen process, not
+- viewer stopped (with --sigstop): the viewer process SIGSTOPped 4 s in (a frozen process, not
   just a stuck client), with and without the router's `viewer_qos` rule (samples to the viewer
   with congestion control DROP; every other kind has it too, as the launcher would).
 
@@ -115,7 +115,7 @@ def one_run(kind: str, n: int, duration: float) -> dict:
                 client.start()
                 client.ready.wait(20)
             else:
-                threading.Timer(2.0, lambda: os.kill(viewer.pid, signal.SIGSTOP)).start()
+                threading.Timer(4.0, lambda: os.kill(viewer.pid, signal.SIGSTOP)).start()
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         c0 = cpu_s(viewer.pid) if viewer is not None else 0.0
         s = run(RunOptions(scenario="fig5", agents=n, seed=1, duration=duration, swarm=swarm,
@@ -187,13 +187,14 @@ def main() -> int:
             print(f"repeat {r + 1}: {kind:22s} {res['ticks_per_s']:7.1f} ticks/s "
                   f"{json.dumps({k: v for k, v in res.items() if k != 'ticks_per_s'})}",
                   flush=True)
-    base = statistics.median(rates["baseline"])
-    print(f"\nlockstep, N = {args.agents}, {args.duration:g} s fig5, median of "
-          f"{args.repeat} (interleaved):")
+    print(f"\nlockstep, N = {args.agents}, {args.duration:g} s fig5, {args.repeat} interleaved "
+          "repeats; ratio = median over repeats of (this run / that repeat's baseline):")
     print(f"{'':30s}{'ticks/s':>9s}{'ratio':>8s}  agents lost (last repeat)")
     for kind in kinds:
         m = statistics.median(rates[kind])
-        print(f"{kind:30s}{m:9.1f}{m / base:8.3f}  {len(extra[kind]['lost'])}")
+        ratio = statistics.median(a / b for a, b in zip(rates[kind], rates["baseline"],
+                                                        strict=True))
+        print(f"{kind:30s}{m:9.1f}{ratio:8.3f}  {len(extra[kind]['lost'])}")
     print("goal: viewer + client within 5 % of baseline (ratio >= 0.95)")
     for kind in kinds:
         e = extra.get(kind, {})
