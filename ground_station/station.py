@@ -21,8 +21,8 @@ The bridge of the paper's testbed (Section IV, Fig. 7). Threads:
   the status flags change (and every 50th acknowledgement, with the round trip); and the
   Events of the flight.
 
-Flight phases: WAITING (every vehicle tracked, every agent's liveliness token up) -> arm ->
-TAKEOFF (altitude hold and position hold until every vehicle hovers at z_des) -> MISSION
+Flight phases (`flight.py`): WAITING (every vehicle tracked, every agent's liveliness token up)
+-> arm -> TAKEOFF (altitude and position hold until every vehicle hovers at z_des) -> MISSION
 (t = 0: the agents' commands fly the vehicles, the referee decides capture; `run_start` and at
 the end `run_end`, which also stops the agents) -> LANDING (a slow descent, then throttle cut and
 disarm) -> DONE. Times on the wire (poses, clocks, events) are mocap time, seconds since the
@@ -32,9 +32,7 @@ first frame; events also carry `mission_t`, and the summary reports mission time
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
-import queue
 import threading
 import time
 from collections import Counter, OrderedDict
@@ -45,33 +43,20 @@ import numpy as np
 import zenoh
 
 from agent import wire
-from agent.config import Aim, Scenario
+from agent.config import Scenario
 from agent.errors import ConfigError, HardwareError
 from agent.perception import Kind, Phase
 from agent.pose_server import PoseServer
 from ground_station import sticks
+from ground_station.flight import LAND_RATE, FlightMixin, FlightPhase
 from ground_station.mocap import MocapClient
 from ground_station.natnet import FrameOfData
 from ground_station.poses import BodyTracker, Pose, to_world, yaw_of
-from ground_station.referee import Referee, draw_intruder
+from ground_station.referee import Referee
 from ground_station.serial_link import SerialLink
+from ground_station.telemetry import Telemetry, latency_stats
 from ground_station.vehicles import VehiclesConfig, VehicleSpec
 from simulator.initial import INTRUDER_ID
-
-BLOCK = zenoh.CongestionControl.BLOCK
-HOLD_KP, HOLD_KD, HOLD_MAX = 1.0, 1.5, 1.0
-"""position hold before the mission: a = -kp (r - r_hold) - kd v, |a| <= HOLD_MAX [m/s^2]"""
-HOVER_TOL_M, HOVER_VZ, HOVER_HOLD_S = 0.1, 0.25, 0.5
-LAND_RATE, LANDED_Z, LAND_TIMEOUT_S = 0.4, 0.08, 10.0
-HIST_BIN_MS, HIST_BINS = 0.1, 500
-
-
-class FlightPhase(enum.StrEnum):
-    WAITING = "waiting"
-    TAKEOFF = "takeoff"
-    MISSION = "mission"
-    LANDING = "landing"
-    DONE = "done"
 
 
 @dataclass(frozen=True)
@@ -112,8 +97,8 @@ class Vehicle:
         return self.tracker.pose
 
 
-class Station:
-    """The ground station on one Zenoh session."""
+class Station(FlightMixin):
+    """The ground station on one Zenoh session (the flight phases: `flight.FlightMixin`)."""
 
     def __init__(self, session: zenoh.Session, keys: wire.Keys, scenario: Scenario,
                  vehicles: VehiclesConfig, opts: StationOptions, log=None) -> None:
@@ -148,14 +133,11 @@ class Station:
         self.agents_alive: set[int] = set()
         self.done = threading.Event()
         self.server = PoseServer(session, keys, "gs")
-        self._tq: queue.SimpleQueue = queue.SimpleQueue()
-        self._pubs: dict[str, zenoh.Publisher] = {}
+        self.tele = Telemetry(session, keys, lambda: (self.t_now, self.t0), self.log)
         self._stop = threading.Event()
         self.mocap: MocapClient | None = None
         self._subs: list = []
         self._token = None
-        self._threads: list[threading.Thread] = []
-        self.last_telemetry_error = ""
         self._status_seen: dict[int, tuple] = {}
 
     # ---- start-up -------------------------------------------------------------------------------
@@ -171,9 +153,6 @@ class Station:
                                              max(0.1, 4 * self.vcfg.mocap.timeout_s))
             print(f"ground-station: vehicle {spec.id} ({spec.name or spec.serial}) ready on "
                   f"{spec.serial}", file=self.log, flush=True)
-        t = threading.Thread(target=self._telemetry_loop, daemon=True, name="gs-telemetry")
-        t.start()
-        self._threads.append(t)
         self._subs.append(self.session.declare_subscriber(
             self.keys.cmd_all(), zenoh.handlers.Callback(self._on_cmd, indirect=False)))
         self._subs.append(self.session.liveliness().declare_subscriber(
@@ -214,11 +193,11 @@ class Station:
         k = self._status_seen.get(vid, (None, 0))
         self._status_seen[vid] = (key, k[1] + 1)
         if key != k[0] or k[1] % 50 == 0:
-            self._tq.put(("tele", "arduino", vid, -1, {
+            self.tele.tele("arduino", vid, -1, {
                 "seq": f.seq, "flags": int(f.flags), "failsafe": bool(f.flags & 1),
                 "armed": bool(f.flags & 2), "drops": f.arduino_drops,
                 "rtt_ms": self.vehicles[vid].link.counts.rtt_ms_last
-                if vid in self.vehicles else None}))
+                if vid in self.vehicles else None})
 
     # ---- the command path -----------------------------------------------------------------------
     def _send(self, v: Vehicle, channels, why: str, frame: int, tele: bool = True
@@ -229,11 +208,11 @@ class Station:
             seq, raw, t_write = v.link.channels(channels)
         except HardwareError as exc:
             self.c["serial_errors"] += 1
-            self._tq.put(("event", "serial_error", {"vid": v.spec.id, "error": str(exc)}))
+            self.tele.event("serial_error", {"vid": v.spec.id, "error": str(exc)})
             return None
         v.last_write, v.last_channels = time.monotonic(), tuple(channels)
         if tele:
-            self._tq.put(("serial", v.spec.id, frame, seq, raw, channels, why, None))
+            self.tele.serial(v.spec.id, frame, seq, raw, channels, why)
         return seq, raw, t_write
 
     def _set_failsafe(self, v: Vehicle, reason: str | None) -> None:
@@ -242,8 +221,8 @@ class Station:
             return
         was, v.failsafe = v.failsafe, reason
         self.c["failsafe_events"] += 1
-        self._tq.put(("event", "failsafe", {"vid": v.spec.id, "on": reason is not None,
-                                            "reason": reason or was}))
+        self.tele.event("failsafe", {"vid": v.spec.id, "on": reason is not None,
+                                     "reason": reason or was})
 
     def _fresh_pose(self, v: Vehicle, now: float) -> Pose | None:
         p = v.pose
@@ -274,25 +253,8 @@ class Station:
             self.latencies_ns.append(lat)
             if len(self.latencies_ns) > 200_000:
                 del self.latencies_ns[:100_000]
-        self._tq.put(("serial", v.spec.id, cmd.tick, seq, raw, st.channels, "command",
-                      (cmd.acc, st.roll, st.pitch, lat)))
-
-    def _hold(self, v: Vehicle, pose: Pose, z_des: float | None, frame: int) -> None:
-        """(v.lock held) Position and altitude hold (takeoff, landing)."""
-        if v.hold is None:
-            v.hold = np.array(pose.pos)
-        acc = -HOLD_KP * (np.array(pose.pos) - v.hold) - HOLD_KD * np.array(pose.vel)
-        norm = float(np.hypot(*acc))
-        if norm > HOLD_MAX:
-            acc *= HOLD_MAX / norm
-        cfg = v.cfg
-        if z_des is not None:
-            cfg = dataclasses.replace(cfg, altitude=dataclasses.replace(cfg.altitude,
-                                                                        z_des=z_des))
-        dt = max(0.0, pose.t - v.alt_t) if v.alt_t is not None else 0.0
-        st = sticks.mix(cfg, acc, pose.yaw, pose.z, pose.vz, v.alt, dt)
-        v.alt, v.alt_t = st.alt, pose.t
-        self._send(v, st.channels, self.phase.value, frame)
+        self.tele.serial(v.spec.id, cmd.tick, seq, raw, st.channels, "command",
+                         (cmd.acc, st.roll, st.pitch, lat))
 
     # ---- mocap frames ---------------------------------------------------------------------------
     def _on_frame(self, frame: FrameOfData, t_arrival: int) -> None:
@@ -359,10 +321,10 @@ class Station:
         for gid, v in self.vehicles.items():
             p = v.pose
             if p is not None:
-                self._tq.put(("tele", "natnet", gid, frame.frame, {
+                self.tele.tele("natnet", gid, frame.frame, {
                     "t": t, "pos": list(p.pos), "vel": list(p.vel), "z": p.z, "yaw": p.yaw,
                     "valid": p.valid, "rigid_body": v.spec.rigid_body,
-                    "motive_latency_ms": None if lat is None else lat * 1e3}))
+                    "motive_latency_ms": None if lat is None else lat * 1e3})
 
     def _publish_poses(self, tick, t, ids, kinds, pos, vel, valid) -> None:
         if not ids:
@@ -396,103 +358,9 @@ class Station:
             if cmd is not None and cmd.phase == Phase.PURSUIT and cmd.target == INTRUDER_ID:
                 chasing[gid] = True
         for ev in ref.update(t, pos, vel, valid, chasing):
-            self._tq.put(("event", ev.kind, dict(ev.data, frame=frame)))
+            self.tele.event(ev.kind, dict(ev.data, frame=frame))
 
     # ---- phases ---------------------------------------------------------------------------------
-    def _start_mission(self) -> None:
-        t0 = self.t_now
-        pos0 = np.array([self.vehicles[i].pose.pos for i in range(self.n)])
-        aim = pos0 if self.scenario.intruder.aim is Aim.GUARDIAN else None
-        r0, v = draw_intruder(self.scenario, self.opts.seed, aim)
-        self.referee = Referee(self.scenario, r0, v)
-        self.t0 = t0
-        with self.phase_lock:
-            self.phase = FlightPhase.MISSION
-        self._tq.put(("event", "run_start", {
-            "agents": self.n, "seed": self.opts.seed, "t0": t0, "src": "gs",
-            "intruder": self.opts.intruder, "intruder_r0": list(map(float, r0)),
-            "intruder_v": list(map(float, v)), "duration_s": self.duration}))
-        print(f"ground-station: mission started at mocap t = {t0:.2f} s for {self.duration:g} s",
-              file=self.log, flush=True)
-
-    def _all_hovering(self, now: float) -> bool:
-        for v in self.vehicles.values():
-            p = self._fresh_pose(v, now)
-            if p is None or abs(p.z - v.cfg.altitude.z_des) > HOVER_TOL_M or abs(p.vz) > HOVER_VZ:
-                return False
-        return True
-
-    def _all_landed(self, now: float) -> bool:
-        return all((p := v.pose) is None or p.z < LANDED_Z for v in self.vehicles.values())
-
-    def _arm_all(self, armed: bool) -> None:
-        for v in self.vehicles.values():
-            with v.lock:
-                try:
-                    v.link.arm(armed)
-                except HardwareError:
-                    self.c["serial_errors"] += 1
-
-    def _step_phase(self, now: float, t_phase: float) -> float:
-        """Advance the flight phase; returns the (possibly new) phase start time."""
-        ph = self.phase
-        if ph is FlightPhase.WAITING:
-            tracked = all(self._fresh_pose(v, now) for v in self.vehicles.values())
-            agents = (not self.opts.wait_agents or self.opts.bypass_agents
-                      or set(range(self.n)) <= self.agents_alive)
-            if tracked and agents:
-                for v in self.vehicles.values():
-                    with v.lock:
-                        v.hold = np.array(v.pose.pos)
-                        self._set_failsafe(v, None)
-                self._arm_all(True)
-                if self.opts.takeoff:
-                    with self.phase_lock:
-                        self.phase = FlightPhase.TAKEOFF
-                    print("ground-station: armed, taking off", file=self.log, flush=True)
-                else:
-                    self._start_mission()
-                return now
-        elif ph is FlightPhase.TAKEOFF:
-            if self._all_hovering(now):
-                self.hover_since = self.hover_since or now
-                if now - self.hover_since >= HOVER_HOLD_S:
-                    self._start_mission()
-                    return now
-            else:
-                self.hover_since = None
-            if now - t_phase > self.opts.takeoff_timeout_s:
-                print("ground-station: takeoff timed out: landing", file=self.log, flush=True)
-                self.land("takeoff_timeout")
-                return now
-        elif ph is FlightPhase.MISSION:
-            if self.t0 is not None and self.t_now - self.t0 >= self.duration:
-                self.land("mission_end")
-                return now
-        elif ph is FlightPhase.LANDING:
-            if self._all_landed(now) or now - t_phase > LAND_TIMEOUT_S:
-                for v in self.vehicles.values():
-                    with v.lock:
-                        self._send(v, sticks.hold_channels(v.cfg, v.cfg.thro.min_us), "cut", -1)
-                self._arm_all(False)
-                with self.phase_lock:
-                    self.phase = FlightPhase.DONE
-                self.done.set()
-        return t_phase
-
-    def land(self, reason: str) -> None:
-        """End the mission (run_end stops the agents) and descend."""
-        with self.phase_lock:
-            was = self.phase
-            if was in (FlightPhase.LANDING, FlightPhase.DONE):
-                return
-            self.phase = FlightPhase.DONE if was is FlightPhase.WAITING else FlightPhase.LANDING
-            self.t_land = self.t_now
-        self._tq.put(("event", "run_end", self.summary(reason)))
-        if was is FlightPhase.WAITING:  # nothing flies: nothing to land
-            self._arm_all(False)
-            self.done.set()
-
     def _watchdog(self, now: float) -> None:
         ph = self.phase
         period = 1.0 / self.vcfg.serial.keepalive_hz
@@ -529,68 +397,9 @@ class Station:
     def stop(self) -> None:
         self._stop.set()
 
-    # ---- telemetry ------------------------------------------------------------------------------
-    def _pub(self, key: str) -> zenoh.Publisher:
-        pub = self._pubs.get(key)
-        if pub is None:
-            pub = self.session.declare_publisher(key, congestion_control=BLOCK)
-            self._pubs[key] = pub
-        return pub
-
-    def _telemetry_loop(self) -> None:
-        while True:
-            item = self._tq.get()
-            if item is None:
-                return
-            try:
-                if item[0] == "serial":  # one per frame written: sticks and bytes
-                    _, vid, frame, seq, raw, channels, why, cmd = item
-                    data = {"seq": seq, "bytes": raw.hex(), "channels": list(channels),
-                            "why": why}
-                    if cmd is not None:
-                        acc, roll, pitch, lat = cmd
-                        data.update(acc=list(acc), roll=float(roll), pitch=float(pitch),
-                                    latency_ms=None if lat is None else lat / 1e6)
-                    msg = wire.GsTelemetry(topic="serial", vid=vid, frame=frame, data=data)
-                    self._pub(self.keys.gs("serial", vid)).put(wire.encode(msg))
-                elif item[0] == "tele":
-                    _, topic, vid, frame, data = item
-                    msg = wire.GsTelemetry(topic=topic, vid=vid, frame=frame, data=data)
-                    self._pub(self.keys.gs(topic, vid)).put(wire.encode(msg))
-                else:
-                    _, kind, data = item
-                    t = self.t_now  # the poses' clock: mocap time since the first frame
-                    data = dict(data)
-                    data.setdefault("mission_t", None if self.t0 is None else t - self.t0)
-                    ev = wire.Event(kind=kind, tick=int(data.get("frame", -1)), t=t, src="gs",
-                                    data=_plain(data))
-                    self._pub(self.keys.event(kind)).put(wire.encode(ev))
-                    if kind in ("capture", "failsafe", "run_end", "serial_error"):
-                        shown = {k: v for k, v in data.items()
-                                 if k not in ("latency_ms", "mission_t", "frame")}
-                        if kind == "run_end":
-                            shown = {k: shown.get(k) for k in ("captured", "capturer",
-                                                                "t_capture_s", "reason")}
-                        mt = data["mission_t"]
-                        when = f"mission t = {mt:.2f} s" if mt is not None else f"t = {t:.2f} s"
-                        print(f"ground-station: {when}: {kind} {shown}", file=self.log,
-                              flush=True)
-                self.c["telemetry"] += 1
-            except Exception as exc:  # never let telemetry take the station down
-                self.c["telemetry_errors"] += 1
-                self.last_telemetry_error = str(exc)
-
     # ---- summary --------------------------------------------------------------------------------
-    def latency(self) -> dict[str, float | int | None]:
-        lat = np.asarray(self.latencies_ns, dtype=float) / 1e6
-        if lat.size == 0:
-            return {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
-        # 0.1 ms bins up to 50 ms, the last one open: runs can be pooled exactly to 0.1 ms
-        hist = np.bincount(np.minimum((lat / HIST_BIN_MS).astype(int), HIST_BINS), minlength=
-                           HIST_BINS + 1)
-        return {"n": int(lat.size), "p50_ms": float(np.percentile(lat, 50)),
-                "p99_ms": float(np.percentile(lat, 99)), "max_ms": float(lat.max()),
-                "hist_bin_ms": HIST_BIN_MS, "hist": [int(x) for x in hist]}
+    def latency(self) -> dict:
+        return latency_stats(self.latencies_ns)
 
     def summary(self, reason: str = "") -> dict[str, Any]:
         out: dict[str, Any] = {"reason": reason, "phase": self.phase.value,
@@ -604,7 +413,7 @@ class Station:
         out["arduino_drops"] = {v.spec.id: v.link.last_status.arduino_drops
                                 if v.link.last_status else None
                                 for v in self.vehicles.values()}
-        out["station"] = dict(self.c)
+        out["station"] = dict(self.c) | dict(self.tele.c)
         out["dropped"] = dict(self.drops.counts)
         out["published"] = dict(self.server.published)
         return out
@@ -620,9 +429,7 @@ class Station:
                 pass
         if self._token is not None:
             self._token.undeclare()
-        self._tq.put(None)
-        for t in self._threads:
-            t.join(2.0)
+        self.tele.close()
         for v in self.vehicles.values():
             v.link.close()
         self.server.close()
@@ -632,14 +439,3 @@ def _zero_command(gid: int, tick: int, t: float) -> wire.Command:
     return wire.Command(id=gid, tick=tick, t=t, acc=(0.0, 0.0), phase=int(Phase.SWARMING),
                         target=None, inputs=(), known_in=(), target_in=None, param_seq=0,
                         h_des=None)
-
-
-def _plain(x):
-    """msgpack-safe copy (numpy scalars, tuples, int keys)."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    return x

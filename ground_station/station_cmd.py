@@ -78,11 +78,19 @@ def check_links(vcfg) -> int:
             link.config(fs)
             link.arm(True)
             idle = sticks.hold_channels(spec.sticks, spec.sticks.thro.min_us)
-            for _ in range(25):  # 0.5 s of throttle-low, centred sticks
+            following = False
+            deadline = time.monotonic() + 2.0
+            for k in range(1000):  # throttle-low, centred sticks until followed, then 0.2 s more
                 _, _, t_last = link.channels(idle)
                 time.sleep(0.02)
+                flags = link.flags
+                if not following and StatusFlag.ARMED in flags and \
+                        StatusFlag.FAILSAFE not in flags:
+                    following, k_follow = True, k
+                if (following and k - k_follow >= 10) or time.monotonic() > deadline:
+                    break
             res["armed"] = StatusFlag.ARMED in link.flags
-            res["following"] = StatusFlag.FAILSAFE not in link.flags
+            res["following"] = following
             # silence since the last frame: the Arduino's failsafe after 100 ms (+ one frame)
             while StatusFlag.FAILSAFE not in link.flags and \
                     time.perf_counter_ns() - t_last < 1e9:

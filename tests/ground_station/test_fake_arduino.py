@@ -36,7 +36,8 @@ def test_fake_arduino_process_over_a_pty(procs):
     out = Lines(p)
     port = out.first(lambda x: x.get("event") == "listening", "the listening line")["port"]
     assert port.startswith("/dev/pts/")
-    link = SerialLink(port, vid=3)
+    statuses: list[framing.Frame] = []
+    link = SerialLink(port, vid=3, on_status=lambda vid, f, now: statuses.append(f))
     try:
         ready = link.open(ready_timeout_s=10)
         assert StatusFlag.READY in ready.flags and StatusFlag.FAILSAFE in ready.flags
@@ -52,9 +53,11 @@ def test_fake_arduino_process_over_a_pty(procs):
         bad[-2] ^= 0xFF
         link.port.write(bytes(bad))
         seq, _, _ = link.channels([1234, 1500, 1500, 1500])
-        wait_for(lambda: link.last_status and link.last_status.seq == seq, 10, "the last ack")
-        assert StatusFlag.ARMED in link.flags and StatusFlag.FAILSAFE not in link.flags
-        assert link.last_status.arduino_drops == 1
+        wait_for(lambda: any(f.seq == seq for f in statuses), 10, "the last ack")
+        # armed and following (a stall of the test > 100 ms may show a failsafe in between)
+        assert any(StatusFlag.ARMED in f.flags and StatusFlag.FAILSAFE not in f.flags
+                   for f in statuses)
+        assert next(f for f in statuses if f.seq == seq).arduino_drops == 1
         assert link.counts.acked >= 12 and link.counts.rtt_ms_max > 0
         # silence: the 100 ms failsafe, announced by an unsolicited status and a JSON event
         out.first(lambda x: x.get("event") == "failsafe" and x["on"], "the failsafe event")

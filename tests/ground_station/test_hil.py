@@ -9,7 +9,10 @@ and keeps doing so with 40 or 80 ms more delay than the scenario's, so the HIL l
 latency (PPM frame and plant step quantisation, a few ms of software) must not change it.
 
 Tolerance: same outcome, same capturer, capture time within 0.5 s of the simulation's; the
-swarm moves (mean speed >= 0.2 m/s) and stays in the 3 x 3 m volume while swarming.
+swarm moves (mean speed at least half the simulation's) and stays where the simulation's swarm
+stays: the farthest a guardian gets from O before it pursues is within 0.75 m of the
+simulation's (1.78 m here; latency widens the orbits - 2.4 m at 0.3 s delay - and the HIL adds
+some, more on a loaded machine).
 """
 
 from __future__ import annotations
@@ -19,11 +22,37 @@ import json
 import numpy as np
 
 from agent.config import load_scenario, with_overrides
+from agent.controller import Bodies, MemoryState, decide, params_for
+from agent.perception import Phase
 from simulator.batch import run_batch
 from simulator.launcher import scenario_toml
+from simulator.model import WorldModel
 
 SEED = 3
 T_TOL = 0.5
+R_TOL = 0.75
+
+
+def reference_swarm(scenario, seed):
+    """The plain simulation's swarm: the farthest any guardian got from O before it pursued,
+    and the mean speed over guardians and ticks (the world's model, each guardian's decide)."""
+    m = WorldModel(scenario, seed)
+    n, law = scenario.swarm.n, params_for(scenario)
+    memory, pursued, r_max, speeds = [MemoryState()] * n, np.zeros(n, bool), 0.0, []
+    for _ in range(scenario.ticks):
+        pos, vel = m.bodies()
+        bodies = Bodies(m.ids, m.kinds, pos, vel)
+        cmds, chase = {}, {}
+        for i in range(n):
+            d = decide(i, bodies, memory[i], scenario, law)
+            cmds[i], memory[i] = d.acc, d.state
+            if d.phase == Phase.PURSUIT:
+                pursued[i], chase[i] = True, d.state.target
+        r = np.hypot(*m.vehicles.pos.T)
+        r_max = max(r_max, float(r[~pursued].max(initial=0.0)))
+        speeds.append(float(np.hypot(*m.vehicles.vel.T).mean()))
+        m.step(cmds, chase)
+    return r_max, float(np.mean(speeds))
 
 
 def test_hil_loop_captures_as_the_simulation_does(procs, tmp_path):
@@ -34,6 +63,7 @@ def test_hil_loop_captures_as_the_simulation_does(procs, tmp_path):
     path.write_text(scenario_toml(scenario))
     ref = run_batch(scenario, np.array([SEED]))
     assert ref.captured[0] and ref.capturer[0] == 0  # the premise of this test
+    r_ref, v_ref = reference_swarm(scenario, SEED)
 
     record = tmp_path / "hil.mcap"
     p = procs.start(["agent.cli", "hil", "--scenario", str(path), "--seed", str(SEED),
@@ -53,9 +83,9 @@ def test_hil_loop_captures_as_the_simulation_does(procs, tmp_path):
     assert s["capturer"] == int(ref.capturer[0])
     assert abs(s["t_capture_s"] - float(ref.t_capture[0])) <= T_TOL, (s["t_capture_s"],
                                                                       ref.t_capture[0])
-    # the guardians swarm: they move, and stay in the volume until they pursue
-    assert s["mean_speed_mps"] >= 0.2
-    assert s["max_radius_swarming_m"] <= 2.0
+    # the guardians swarm: they move, and stay where the simulated swarm stays
+    assert s["mean_speed_mps"] >= 0.5 * v_ref
+    assert s["max_radius_swarming_m"] <= r_ref + R_TOL, (s["max_radius_swarming_m"], r_ref)
     # the chain was clean: no NatNet drops, no serial errors, no frame lost at the Arduinos
     assert s["natnet"].get("dropped", 0) == 0 and s["natnet"]["frames"] > 200
     assert s["station"].get("serial_errors", 0) == 0

@@ -73,8 +73,11 @@ def rig(swarm_name):
         frames.append(got)
         threads.append(t)
     data = tomllib.loads((VEHICLES_DIR / "testbed.toml").read_text())
+    # timeouts 3x the lab's: this process runs the plant, the boards and the station at once,
+    # on a loaded machine, and a 100 ms stall must not read as a lost body
     data["mocap"].update(server="127.0.0.1", local="127.0.0.1", transport="unicast",
-                         command_port=motive.command_port, velocity_filter=1.0)
+                         command_port=motive.command_port, velocity_filter=1.0, timeout_s=0.3)
+    data["serial"].update(command_timeout_s=0.75)
     data["vehicle"] = [{"id": i, "rigid_body": i + 1, "serial": ports[i].name}
                        for i in range(N)]
     vcfg = vehicles_from_dict(data)
@@ -84,7 +87,7 @@ def rig(swarm_name):
     client = open_session(make_config("client", [ep]))
     keys = wire.Keys(swarm_name)
     station = Station(router, keys, scenario, vcfg,
-                      StationOptions(seed=SEED, duration_s=2.2, wait_agents=False))
+                      StationOptions(seed=SEED, duration_s=3.0, wait_agents=False))
     plant = Plant(motive)
     yield dict(station=station, client=client, keys=keys, frames=frames, boards=boards,
                plant=plant, scenario=scenario, vcfg=vcfg)
@@ -178,10 +181,10 @@ def test_station_bridges_mocap_commands_and_failsafe(rig):
     first = [e.data for e in events if e.kind == "failsafe" and e.data["on"]]
     assert {d["vid"] for d in first if d["reason"] == "command"} == {0, 1, 2}
     n_before = len(events)
-    # vehicle 1's agent falls silent: failsafe sticks after command_timeout_s (0.25 s)
+    # vehicle 1's agent falls silent: failsafe sticks after command_timeout_s (0.75 s here)
     plant.untracked.add(3)  # and vehicle 2's rigid body loses tracking
     fs1 = sticks.failsafe_channels(rig["vcfg"].vehicles[1].sticks)
-    t_end = time.monotonic() + 0.8
+    t_end = time.monotonic() + 1.5
     while time.monotonic() < t_end:
         command(0, (0.0, 0.5), clocks[-1].tick)
         command(2, (0.0, 0.0), clocks[-1].tick)
@@ -200,7 +203,7 @@ def test_station_bridges_mocap_commands_and_failsafe(rig):
     untracked = [(pc, k) for pc in poses[last].values() for k, i in enumerate(pc.ids) if i == 2]
     assert untracked and not untracked[0][0].valid[untracked[0][1]]  # marked, not dropped
 
-    # the mission ends after 2.2 s: run_end with the referee's summary
+    # the mission ends after 3 s: run_end with the referee's summary
     wait_for(lambda: any(e.kind == "run_end" for e in events), 10, "run_end")
     end = next(e for e in events if e.kind == "run_end").data
     assert end["reason"] == "mission_end" and end["captured"] is False
