@@ -1,7 +1,8 @@
 """The `mosquito` command line: one entry point, subcommands registered by each package.
 
-Each package keeps its own subcommands in modules (`*_cmd.py`, `commands.py`) with a `register(subparsers)` function,
-so the CLI is assembled here without this module knowing their options. A subcommand's handler
+Each package keeps its own subcommands in modules (`*_cmd.py`, `commands.py`) with a
+`register(subparsers)` function, so the CLI is assembled here without this module knowing their
+options. A subcommand's handler
 takes the parsed `argparse.Namespace` and returns an exit code. Errors derived from
 `MosquitoError` become one line on stderr and exit code 2; nothing else prints a traceback for a
 user mistake.
