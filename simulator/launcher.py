@@ -70,6 +70,8 @@ class RunOptions:
     logs: Path | None = None
     start_timeout_s: float | None = None
     """how long to wait for every token (default: 30 s + 1.5 s per agent)"""
+    foxglove: int | None = None
+    """serve the run live to Foxglove on this WebSocket port (logs.foxglove_live), or None"""
     agent_program: tuple[str, ...] = ("-m", "agent")
     """what the agents run, after the Python interpreter (a profiler or a benchmark's variant
     can wrap `agent.__main__.main`); it gets the `python -m agent` arguments"""
@@ -228,7 +230,13 @@ class Launcher:
         else:
             port = o.port or free_tcp_port()
             self.endpoints = [f"tcp/127.0.0.1:{port}"]
-            conf = make_config("router", [], self.endpoints + list(o.listen), o.zenoh_config)
+            extra = None
+            if o.foxglove is not None:  # a frozen viewer must not back-pressure the swarm
+                from logs.foxglove_live import viewer_qos, viewer_zid
+
+                extra = viewer_qos([viewer_zid(self.swarm, o.foxglove)])
+            conf = make_config("router", [], self.endpoints + list(o.listen), o.zenoh_config,
+                               extra)
         self.session = open_session(conf)
         import zenoh
 
@@ -323,6 +331,15 @@ class Launcher:
                                            *self._transport_args()])
             self._wait_tokens([self.keys.alive("recorder", 0)], "the recorder", timeout,
                               [world, rec])
+        if o.foxglove is not None:
+            from logs.foxglove_live import viewer_command
+
+            viewer = self._start("viewer", viewer_command(self.swarm, self.endpoints,
+                                                          o.foxglove, scenario=s)[1:])
+            self._wait_tokens([self.keys.alive("viewer", 0)], "the Foxglove viewer", timeout,
+                              [world, viewer])
+            print(f"mosquito run: Foxglove live view on ws://127.0.0.1:{o.foxglove}",
+                  file=self.log, flush=True)
         for i in range(self.n):
             self.agents.append(self._start(f"agent{i}", [
                 *o.agent_program, "--id", str(i), "--swarm", self.swarm, "--config", str(config),

@@ -36,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="loopback port of the hosted router (default: a free one)")
     p.add_argument("--logs", type=Path, default=None, metavar="DIR",
                    help="keep the children's stdout/stderr in DIR")
+    from logs.foxglove_live import add_foxglove_arg
+
+    add_foxglove_arg(p)
     add_transport_args(p)
     p.set_defaults(handler=_run)
 
@@ -82,7 +85,8 @@ def _run(args: argparse.Namespace) -> int:
     opts = RunOptions(scenario=args.scenario, agents=args.agents, seed=args.seed,
                       duration=args.duration, realtime=args.realtime, record=args.record,
                       swarm=args.swarm, port=args.port, connect=args.connect,
-                      listen=args.listen, zenoh_config=args.zenoh_config, logs=args.logs)
+                      listen=args.listen, zenoh_config=args.zenoh_config, logs=args.logs,
+                      foxglove=args.foxglove)
     summary = run(opts)
     if args.json:
         print(json.dumps(summary), flush=True)
