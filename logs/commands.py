@@ -40,6 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--linger", type=float, default=1.0, metavar="S",
                    help="keep the session open S s after the last message (default 1): closing "
                         "a Zenoh session drops what is still queued")
+    from logs.foxglove_live import add_foxglove_arg
+
+    add_foxglove_arg(p)
     add_transport_args(p)
     p.set_defaults(handler=_replay)
 
@@ -143,9 +146,25 @@ def _replay(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     session = session_from_args(args)
+    viewer = None
     try:
+        if args.foxglove is not None:  # the live view of the replayed run
+            from agent.config import scenario_from_dict
+            from logs.foxglove_live import spawn_viewer, wait_viewer
+
+            run = log.run
+            scenario = scenario_from_dict(run.scenario) if run.scenario else None
+            viewer = spawn_viewer(args.swarm or run.swarm, args.connect, args.foxglove,
+                                  scenario=scenario)
+            wait_viewer(session, args.swarm or run.swarm, proc=viewer)
+            print(f"mosquito replay: Foxglove live view on ws://127.0.0.1:{args.foxglove}",
+                  file=sys.stderr, flush=True)
         stats = replay(log, session, opts, stop)
     finally:
+        if viewer is not None:
+            from logs.foxglove_live import stop_viewer
+
+            stop_viewer(viewer)
         session.close()
     if not stats["matched"]:
         print(f"mosquito replay: warning: no subscriber matched within {args.wait} s",

@@ -134,7 +134,8 @@ def stop_viewer(proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
 
 def viewer_zid(swarm: str, port: int = DEFAULT_PORT) -> str:
     """The Zenoh id the viewer of `swarm` serving on `port` uses (32 hex digits)."""
-    return hashlib.sha256(f"mosquito-viewer/{swarm}/{port}".encode()).hexdigest()[:32]
+    digest = hashlib.sha256(f"mosquito-viewer/{swarm}/{port}".encode()).hexdigest()
+    return "f" + digest[:31]  # Zenoh refuses an id with a leading 0 digit
 
 
 def viewer_qos(zids: Sequence[str]) -> dict[str, object]:
