@@ -89,9 +89,12 @@ def main() -> int:
     b = r["best"]
     print(f"\nFig. 5 map, Gamma = {a.gamma}: {a.grid} x {a.grid} grid, {cells} feasible orbits x "
           f"{a.trials} trials = {total} trials, N = {n}")
+    cores = os.cpu_count() or 1
     print(f"wall {wall:.1f} s, CPU {cpu:.1f} s, {total / wall:.0f} trials/s; goal 60 s: "
           f"{wall / 60.0:.2f} of it (the reference loop would need "
           f"{total / (a.reference / t_ref) / 3600:.1f} h)")
+    print(f"CPU / cores = {cpu / cores:.1f} s: the wall time on an otherwise idle machine "
+          f"(load average now {os.getloadavg()[0]:.1f} on {cores} cores)")
     print(f"max P = {b['p']:.3f} at R_min = {b['r_min']:.3f} m, v_max = {b['v_max']:.3f} m/s "
           f"(eps {b['eps']:.3f}, omega {b['omega']:.3f})")
     return 0 if same else 1

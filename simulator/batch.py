@@ -258,6 +258,26 @@ def _neighbours(scenario: Scenario, pos: np.ndarray, vel: np.ndarray, r_t: np.nd
     return r_nb, v_nb, seen
 
 
+def _accel(scenario: Scenario, p: LawParams, state: VehicleState, r_t: np.ndarray,
+           v_t: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """eq. (13) for every guardian, in two calls of `guardian_accel`: all guardians as swarming
+    (lambda = 0, where it skips eq. (5)), then the few pursuers (lambda = 1) again.
+
+    Eq. (13) is elementwise, so this gives the very bits of one call with lambda = known.
+    """
+    nb = (_neighbours(scenario, state.pos, state.vel, r_t, v_t, known)
+          if p.k_avoid > 0 else (None, None, None))
+    a_n = known.shape
+    acc = guardian_accel(state.pos, state.vel, np.zeros(a_n), r_t[:, None, :], v_t[:, None, :],
+                         *nb, p)
+    if np.any(known):
+        rows = np.nonzero(known)
+        sub_nb = tuple(x[rows] for x in nb) if nb[0] is not None else nb
+        acc[rows] = guardian_accel(state.pos[rows], state.vel[rows], np.ones(len(rows[0])),
+                                   r_t[rows[0]], v_t[rows[0]], *sub_nb, p)
+    return acc
+
+
 def _noise_generators(scenario: Scenario, seeds: np.ndarray) -> list[np.random.Generator]:
     """Each trial's generator after its initial draws (acceleration noise continues it)."""
     gens = []
@@ -306,10 +326,7 @@ def simulate(scenario: Scenario, trials: Trials, params: LawParams | None = None
         known = update_identity(d, known, per.rho_p, per.rho_a)  # step 2, (A2)
         first = np.isnan(t_encounter[idx]) & np.any(known, axis=-1)
         t_encounter[idx[first]] = k * dt
-        nb = (_neighbours(scenario, state.pos, state.vel, r_t, v_t, known)
-              if p.k_avoid > 0 else (None, None, None))
-        acc = guardian_accel(state.pos, state.vel, known.astype(float), r_t[:, None, :],
-                             v_t[:, None, :], *nb, p)  # step 3, eq. (13)
+        acc = _accel(scenario, p, state, r_t, v_t, known)  # step 3, eq. (13)
         noise = (np.stack([gens[j].standard_normal((n, 2)) for j in idx]) if noisy else None)
         state = step(state, acc, veh, dt, noise)
         steps += idx.size * n

@@ -156,21 +156,30 @@ FIG6_OMEGAS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 def fig6(*, alphas: Sequence[float] = FIG6_ALPHAS, gammas: Sequence[float] = FIG6_GAMMAS,
          eps: Sequence[float] = FIG6_EPS, omegas: Sequence[float] = FIG6_OMEGAS,
          trials: int = 200, seed: int = 0, base: Scenario | None = None,
-         hold_s: float = FIG_HOLD_S, workers: int | None = None, dask: str | None = None,
-         progress: bool | None = None) -> dict[str, Any]:
+         hold_s: float = FIG_HOLD_S, vary: str = "rho_p", workers: int | None = None,
+         dask: str | None = None, progress: bool | None = None) -> dict[str, Any]:
     """Optimal eps, omega and the P_capture they reach over (alpha, Gamma) (Fig. 6 a-c).
 
-    alpha sets rho_p = alpha rho_a (rho_a, u_max, N from the fig5 preset); each (alpha, Gamma)
-    searches the (eps, omega) grid, turned into (R_min, v_max) by Remark 2 (saturated U).
+    vary = "rho_p": alpha sets rho_p = alpha rho_a (rho_a, u_max, N from the fig5 preset);
+    vary = "rho_a": rho_p stays, rho_a = rho_p / alpha, and c keeps its ratio c rho_a / u_max
+    (eq. 3). Each (alpha, Gamma) searches the (eps, omega) grid, turned into (R_min, v_max) by
+    Remark 2 (saturated U).
     """
     started = time.perf_counter()
     base0 = base or load_scenario("fig5")
-    rho_a = base0.perception.rho_a
+    rho_a, rho_p = base0.perception.rho_a, base0.perception.rho_p
+    ratio = base0.gains.c * rho_a / base0.vehicle.u_max
     cells, keys, scen = [], [], {}
     for a_i, a in enumerate(alphas):
+        if vary == "rho_p":
+            ranges = {"perception.rho_p": a * rho_a}
+        elif vary == "rho_a":
+            ranges = {"perception.rho_a": rho_p / a, "perception.rho_p": rho_p,
+                      "gains.c": ratio * base0.vehicle.u_max * a / rho_p}
+        else:
+            raise ValueError(f"vary = {vary!r} must be 'rho_p' or 'rho_a'")
         for g_i, g in enumerate(gammas):
-            sc = with_overrides(base0, {"perception.rho_p": a * rho_a, "intruder.gamma": g,
-                                        "intruder.v_t": None})
+            sc = with_overrides(base0, {**ranges, "intruder.gamma": g, "intruder.v_t": None})
             scen[a_i, g_i] = sc
             p = sc.perception
             for e_i, e in enumerate(eps):
@@ -179,34 +188,43 @@ def fig6(*, alphas: Sequence[float] = FIG6_ALPHAS, gammas: Sequence[float] = FIG
                         e, o, v_t=sc.v_t, u_max=center_saturation(sc), rho_p=p.rho_p,
                         rho_a=p.rho_a)
                     cell = orbit_cell(sc, r_min, v_max, hold_s)
-                    cell.update({"perception.rho_p": a * rho_a, "intruder.gamma": g,
-                                 "intruder.v_t": None})
+                    cell.update({**ranges, "intruder.gamma": g, "intruder.v_t": None})
                     cells.append(cell)
                     keys.append((a_i, g_i, e_i, o_i))
     res = dict(zip(keys, run_cells(base0, cells, trials=trials, seed=seed, workers=workers,
                                    dask=dask, progress=progress, desc="fig6"), strict=True))
     na, ng = len(alphas), len(gammas)
-    p_opt, e_opt, o_opt, ci, maps = ([[None] * ng for _ in range(na)] for _ in range(5))
+    p_opt, e_opt, o_opt, ci, maps, e_rng, o_rng = ([[None] * ng for _ in range(na)]
+                                                   for _ in range(7))
     for a_i in range(na):
         for g_i in range(ng):
             sub = {(e_i, o_i): res[a_i, g_i, e_i, o_i] for e_i in range(len(eps))
                    for o_i in range(len(omegas))}
-            (e_b, o_b), _ = _best(sub)
+            (e_b, o_b), plateau = _best(sub)
+            e_rng[a_i][g_i] = [min(eps[c[0]] for c in plateau), max(eps[c[0]] for c in plateau)]
+            o_rng[a_i][g_i] = [min(omegas[c[1]] for c in plateau),
+                               max(omegas[c[1]] for c in plateau)]
             p_opt[a_i][g_i] = sub[e_b, o_b].p
             e_opt[a_i][g_i], o_opt[a_i][g_i] = eps[e_b], omegas[o_b]
             ci[a_i][g_i] = list(sub[e_b, o_b].ci())
             maps[a_i][g_i] = [[sub[e_i, o_i].p for o_i in range(len(omegas))]
                               for e_i in range(len(eps))]
     return {
-        "figure": "fig6", "alpha": list(alphas), "gamma": list(gammas), "eps": list(eps),
+        "figure": "fig6", "vary": vary, "alpha": list(alphas), "gamma": list(gammas),
+        "eps": list(eps),
         "omega": list(omegas), "p_capture": p_opt, "eps_opt": e_opt, "omega_opt": o_opt,
         "ci95": ci, "maps": maps, "capture_hold_s": hold_s,
+        "eps_plateau": e_rng, "omega_plateau": o_rng,
+        "plateau_note": "range of eps and omega over the orbits whose 95 % interval reaches the "
+                        "best orbit's lower bound (statistically as good)",
         "maps_axes": "maps[alpha][gamma][eps][omega] = P_capture",
         "regions": {"prop1": [1.0] * na,
                     "cor2": [float(theory.gamma_cor2(a)) for a in alphas],
                     "cor1": [float(theory.gamma_cor1(a)) for a in alphas]},
-        "cell_overrides": "perception.rho_p = alpha rho_a, intruder.gamma = Gamma, then "
-                          "orbit_cell() of orbit_from_eps_omega(eps, omega)",
+        "cell_overrides": ("perception.rho_p = alpha rho_a" if vary == "rho_p" else
+                           "perception.rho_a = rho_p / alpha, gains.c = (c rho_a / u_max) u_max "
+                           "/ rho_a") + ", intruder.gamma = Gamma, then orbit_cell() of "
+                          "orbit_from_eps_omega(eps, omega)",
         **_meta(base0, seed, trials, started, len(cells) * trials),
     }
 

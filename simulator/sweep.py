@@ -195,7 +195,7 @@ def _execute(tasks: list[dict[str, Any]], workers: int | None, dask: str | None,
         from distributed import Client
         from distributed import as_completed as dask_completed
 
-        with Client(dask, timeout="30s") as client:
+        with Client(dask, timeout="10s") as client:
             futures = client.map(run_task, tasks, pure=False)
             for fut in dask_completed(futures):
                 res = fut.result()

@@ -48,6 +48,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     f6.add_argument("--omegas", type=_floats, default=None, help="comma list of omega in [0,1]")
     f6.add_argument("--hold", type=float, default=2.0,
                     help="capture_hold_s of Definition 1 in every cell [s] (default 2)")
+    f6.add_argument("--vary", choices=("rho_p", "rho_a"), default="rho_p",
+                    help="what alpha changes: rho_p = alpha rho_a (default), or rho_a = rho_p / "
+                    "alpha with c rho_a / u_max kept")
     _common(f6, trials=200, scenario="fig5")
     tb = sub.add_parser("testbed", help="Section IV-C: static threshold vs latency, swarming P")
     tb.add_argument("--latency", type=float, default=0.17, help="actuation latency [s]")
@@ -168,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
             extra = {k: getattr(args, n) for k, n in (("alphas", "alphas"), ("gammas", "gammas"),
                                                       ("eps", "eps"), ("omegas", "omegas"))
                      if getattr(args, n)}
-            result = reproduce.fig6(hold_s=args.hold, **extra, **kw)
+            result = reproduce.fig6(hold_s=args.hold, vary=args.vary, **extra, **kw)
         else:
             extra = {"latencies": args.latencies} if args.latencies else {}
             if args.b is not None:
