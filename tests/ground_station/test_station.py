@@ -159,9 +159,9 @@ def test_station_bridges_mocap_commands_and_failsafe(rig):
     assert abs(ch0[0] - expect.channels[0]) <= 5  # throttle: hover + a small integral term
 
     # poses: per cell, exactly the world's layout; one clock per frame listing the cells
-    tick = max(t for t in poses if any(INTRUDER_ID in pc.ids for pc in poses[t].values()))
-    wait_for(lambda: any(c.tick == tick for c in clocks), 5, "the clock of that frame")
-    clock = next(c for c in clocks if c.tick == tick)
+    clock = clocks[-2]  # a complete frame of the mission (the latest may still be arriving)
+    tick = clock.tick
+    wait_for(lambda: set(poses.get(tick, {})) >= set(clock.cells), 5, "that frame's cells")
     cells = poses[tick]
     assert set(clock.cells) == set(cells) and clock.src == "gs"
     bodies = {i: (pc, k) for pc in cells.values() for k, i in enumerate(pc.ids)}
@@ -199,8 +199,10 @@ def test_station_bridges_mocap_commands_and_failsafe(rig):
     assert [f for f in frames[1] if f.type == FrameType.CHANNELS][-1].words == fs1
     fs2 = sticks.failsafe_channels(rig["vcfg"].vehicles[2].sticks)
     assert [f for f in frames[2] if f.type == FrameType.CHANNELS][-1].words == fs2
-    last = max(poses)
-    untracked = [(pc, k) for pc in poses[last].values() for k, i in enumerate(pc.ids) if i == 2]
+    clock = clocks[-2]  # a frame whose cells have all arrived (the last one may be arriving)
+    wait_for(lambda: set(poses.get(clock.tick, {})) >= set(clock.cells), 5, "its cells")
+    untracked = [(pc, k) for pc in poses[clock.tick].values() for k, i in enumerate(pc.ids)
+                 if i == 2]
     assert untracked and not untracked[0][0].valid[untracked[0][1]]  # marked, not dropped
 
     # the mission ends after 3 s: run_end with the referee's summary
