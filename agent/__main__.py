@@ -22,6 +22,8 @@ def add_agent_args(parser: argparse.ArgumentParser) -> None:
                         help="scenario TOML file or preset name (fig5, static, testbed)")
     parser.add_argument("--seed", type=int, default=None,
                         help="accepted for symmetry with the world; an agent draws no numbers")
+    parser.add_argument("--faults", default=None, metavar="FILE",
+                        help="faults TOML (agent.faults): apply this agent's part of it")
     add_transport_args(parser)
 
 

@@ -23,11 +23,18 @@ thread (the main thread) decodes, assembles and decides. A readiness liveliness 
 `alive/agent/<id>` is declared after the subscribers. Status goes out every
 `timing.status_every` ticks, on every phase change and at exit (SIGINT, SIGTERM, the world's
 `run_end` event).
+
+Faults (`--faults FILE`, `agent.faults`): the agent applies its own part of the schedule, keyed
+on ticks: pose samples dropped (the tick completes without them and they are never fetched:
+the command names only the inputs it got), pose and clock samples delayed, every sample of a
+partition window withheld, a stall (sleep) before deciding, a kill (SIGKILL of itself) when the
+tick arrives. Counted in `fault_dropped`, `fault_delayed`, `fault_partitioned`.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import queue
 import signal
 import sys
@@ -44,6 +51,7 @@ from agent.assembly import TickAssembler, usable_bodies
 from agent.config import Scenario
 from agent.controller import Decision, MemoryState, decide
 from agent.errors import ConfigError
+from agent.faults import FaultPlan
 from agent.live import LiveParams
 from agent.perception import Phase
 
@@ -65,6 +73,7 @@ COUNTERS = (
     "published", "ticks", "ticks_skipped",  # commands out; ticks acted on; older ticks skipped
     "params_applied", "params_rejected",  # live parameters
     "dropped",  # samples dropped as malformed, from a future schema or inconsistent
+    "fault_dropped", "fault_delayed", "fault_partitioned",  # injected faults (agent.faults)
 )
 BLOCK = zenoh.CongestionControl.BLOCK
 
@@ -74,7 +83,7 @@ class AgentNode:
 
     def __init__(self, session: zenoh.Session, keys: wire.Keys, gid: int, scenario: Scenario,
                  *, fetch_timeout_s: float = 2.0, late_after_s: float = 0.3,
-                 log: TextIO = sys.stderr):
+                 log: TextIO = sys.stderr, faults: FaultPlan | None = None):
         self.session, self.keys, self.gid, self.scenario = session, keys, int(gid), scenario
         self.fetch_timeout_s = fetch_timeout_s
         self.late_after_s = late_after_s
@@ -104,6 +113,11 @@ class AgentNode:
         self._subs: dict[wire.Cell, zenoh.Subscriber] = {}
         self._fixed: list = []
         self.end_reason = ""
+        self.faults = faults or FaultPlan()
+        self._fault_dropped: dict[int, set[wire.Cell]] = {}
+        """tick -> cells whose sample a drop fault took (under the lock)"""
+        self._stalls = list(self.faults.stalls(self.gid))
+        self._kill_tick = self.faults.kill_tick(self.gid)
 
     # ---- Zenoh thread: decode and assemble under the lock, wake the main thread once a tick --
     def _on_pose(self, sample: zenoh.Sample) -> None:
@@ -120,10 +134,44 @@ class AgentNode:
             if pc.cell != cell:
                 self.drops.count("wrong_cell", "pose",
                                  f"pose key cell {cell} carries cell {pc.cell}")
-            elif not self.asm.add_cell(pc):
-                self.rx["stale_samples"] += 1
-            else:
-                self._signal_if_ready()
+                return
+            if self.faults and self._fault_pose(pc):
+                return
+            self._file_pose(pc)
+
+    def _file_pose(self, pc: wire.PoseCell) -> None:
+        """(lock held) A decoded pose sample reaches the tick assembly."""
+        if not self.asm.add_cell(pc):
+            self.rx["stale_samples"] += 1
+        else:
+            self._signal_if_ready()
+
+    def _fault_pose(self, pc: wire.PoseCell) -> bool:
+        """(lock held) Apply partition, drop and delay faults; True if the sample is taken."""
+        f, tick = self.faults, pc.tick
+        if f.partitioned(self.gid, tick):
+            self.rx["fault_partitioned"] += 1
+            return True
+        if f.drops(self.gid, tick, pc.cell):
+            self.rx["fault_dropped"] += 1
+            if tick > self.asm.last:  # the tick completes without it, and it is not fetched
+                self._fault_dropped.setdefault(tick, set()).add(pc.cell)
+                self._file_pose(pc)
+            return True
+        late = f.delay(self.gid, tick, pc.cell)
+        if late > 0:
+            self.rx["fault_delayed"] += 1
+            self._later(late, self._file_pose, pc)
+            return True
+        return False
+
+    def _later(self, seconds: float, fn, item) -> None:
+        def run() -> None:
+            with self.lock:
+                fn(item)
+        timer = threading.Timer(seconds, run)
+        timer.daemon = True
+        timer.start()
 
     def _on_clock(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
@@ -132,10 +180,23 @@ class AgentNode:
             if clock is None:
                 return
             self.rx["clocks"] += 1
-            if not self.asm.add_clock(clock, time.monotonic()):
-                self.rx["stale_clocks"] += 1
-            else:
-                self._signal_if_ready()
+            if self.faults:
+                if self.faults.partitioned(self.gid, clock.tick):
+                    self.rx["fault_partitioned"] += 1
+                    return
+                late = self.faults.delay(self.gid, clock.tick, None)
+                if late > 0:
+                    self.rx["fault_delayed"] += 1
+                    self._later(late, self._file_clock, clock)
+                    return
+            self._file_clock(clock)
+
+    def _file_clock(self, clock: wire.Clock) -> None:
+        """(lock held) A decoded clock reaches the tick assembly."""
+        if not self.asm.add_clock(clock, time.monotonic()):
+            self.rx["stale_clocks"] += 1
+        else:
+            self._signal_if_ready()
 
     def _signal_if_ready(self) -> None:
         """(lock held) Wake the processing thread if a tick is complete and it is not woken."""
@@ -216,9 +277,18 @@ class AgentNode:
                 if clock is None:
                     return True
                 skipped = self.asm.skipped
-                cells = self.asm.take(clock.tick)
+                cells = dict(self.asm.take(clock.tick))
                 self.c["ticks_skipped"] += self.asm.skipped - skipped
-            self.act(clock, dict(cells))
+                dropped = self._fault_dropped.pop(clock.tick, set())
+                for k in [k for k in self._fault_dropped if k < clock.tick]:
+                    del self._fault_dropped[k]
+            if self._kill_tick is not None and clock.tick >= self._kill_tick:
+                print(f"agent {self.gid}: fault: killed at tick {clock.tick}", file=self.log,
+                      flush=True)
+                os.kill(os.getpid(), signal.SIGKILL)
+            for c in dropped:
+                cells.pop(c, None)
+            self.act(clock, cells, frozenset(dropped))
             with self.lock:
                 self._signal_if_ready()
         elif kind == PARAM:
@@ -275,8 +345,15 @@ class AgentNode:
             self.c["cells_fetched"] += len(out)
         return out
 
-    def act(self, clock: wire.Clock, cells: dict[wire.Cell, wire.PoseCell]) -> None:
-        """Decide and publish tick `clock.tick` from its assembled (and fetched) cells."""
+    def act(self, clock: wire.Clock, cells: dict[wire.Cell, wire.PoseCell],
+            dropped: frozenset[wire.Cell] = frozenset()) -> None:
+        """Decide and publish tick `clock.tick` from its assembled (and fetched) cells; cells
+        a fault `dropped` are neither used nor fetched (only the own cell is looked for)."""
+        while self._stalls and clock.tick >= self._stalls[0][0]:
+            _, seconds = self._stalls.pop(0)
+            print(f"agent {self.gid}: fault: stalled {seconds:g} s at tick {clock.tick}",
+                  file=self.log, flush=True)
+            time.sleep(seconds)  # the injected fault itself
         occupied = set(clock.cells)
         own = next((pc for pc in cells.values() if self.gid in pc.ids), None)
         if own is None:  # jumped beyond the subscribed block: find itself
@@ -290,7 +367,7 @@ class AgentNode:
         else:
             pos = own.positions[own.ids.index(self.gid)]
             needed = set(wire.cells_for_disk(pos, self.sense_range, self.cell_size))
-            needed = (needed & occupied) | {own.cell}
+            needed = ((needed & occupied) - dropped) | {own.cell}
             missing = needed - set(cells)
             if missing:
                 for pc in self.fetch(clock.tick, sorted(missing)):
@@ -398,9 +475,14 @@ def main(args) -> int:
     overrides = {"seed": args.seed} if args.seed is not None else {}
     scenario = load_scenario(args.config, overrides)
     keys = wire.Keys(args.swarm)
+    faults = None
+    if getattr(args, "faults", None):
+        from agent.faults import load_faults
+
+        faults = load_faults(args.faults, scenario)
     session = session_from_args(args)
     try:
-        node = AgentNode(session, keys, args.id, scenario)
+        node = AgentNode(session, keys, args.id, scenario, faults=faults)
         signal.signal(signal.SIGINT, node.stop)
         signal.signal(signal.SIGTERM, node.stop)
         counters = node.run()

@@ -158,8 +158,14 @@ def _merge(parts: list):
                   np.concatenate([b.pos for b in parts]), np.concatenate([b.vel for b in parts]))
 
 
-def _compare_cells(model, recorded: list[tuple[str, wire.PoseCell]], k: int) -> list[dict]:
-    mine = {c.cell: c for c in model.cells()}
+def _compare_cells(model, recorded: list[tuple[str, wire.PoseCell]], k: int,
+                   held: dict | None = None) -> list[dict]:
+    cells = model.cells()
+    if held:  # bodies a freeze fault held (agent.faults): published at their held pose
+        from agent.faults import freeze_cells
+
+        cells = freeze_cells(cells, held, model.scenario.cell_size)
+    mine = {c.cell: c for c in cells}
     out = []
     for key, pc in recorded:
         new = mine.get(pc.cell)
@@ -208,10 +214,21 @@ def check_world(run: RunLog, scenario, seed: int,
     last = max(recorded, default=-1)
     checked, mismatches = 0, []
     models = [WorldModel(scenario, seed)]
+    freezes = [(e.data.get("start_tick"), e.data.get("end_tick"), set(e.data.get("bodies", [])))
+               for e in run.events if e.kind == "fault" and e.data.get("fault") == "freeze"
+               and e.data.get("phase") == "start"]
+    held: dict = {}
     for k in range(last + 1):
         cells = recorded.get(k, [])
         checked += len(cells)
-        results = [_compare_cells(m, cells, k) for m in models]
+        if freezes:
+            from agent.faults import held_poses
+
+            frozen = {b for a, z, bodies in freezes if a <= k < z for b in bodies}
+            held = {b: v for b, v in held.items() if b in frozen}
+            if frozen - held.keys():
+                held.update(held_poses(models[0].cells(), frozen - held.keys()))
+        results = [_compare_cells(m, cells, k, held) for m in models]
         good = [m for m, r in zip(models, results, strict=True) if not r]
         if good:
             models = good

@@ -30,6 +30,8 @@ def add_world_args(parser: argparse.ArgumentParser) -> None:
                         help="wall-clock pace; use each agent's latest command (default: lockstep)")
     parser.add_argument("--start-timeout", type=float, default=None, metavar="S",
                         help="give up if the agents are not all up after S seconds")
+    parser.add_argument("--faults", default=None, metavar="FILE",
+                        help="faults TOML (agent.faults): partitions, frozen bodies, events")
     add_transport_args(parser)
 
 

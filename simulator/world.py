@@ -10,8 +10,15 @@ occupied cells and the live guardians; wait for every live guardian's command fo
 The run is then a deterministic function of (scenario, seed, code), whatever the scheduling.
 A guardian whose liveliness token disappears, or that has not answered for
 `timing.agent_timeout_s`, is declared lost (event agent_lost): from then on it gets zero
-acceleration (failsafe) and the world stops waiting for it. If its token comes back it rejoins
-from the next tick (event agent_rejoined).
+acceleration (failsafe) and the world stops waiting for it. It rejoins from the next tick
+(event agent_rejoined) once it shows life again: its token comes back (a restarted agent, a
+client that reconnected after a cut link) or a command arrives from it. A token that merely
+stayed up (a stalled process, a link cut for less than the Zenoh lease) is not enough.
+
+Faults (`--faults FILE`, `agent.faults`): the world publishes every fault as `event/fault` at
+the tick it starts and ends, declares partitioned agents lost at once (reason "fault:
+partition") and rejoins them when the window ends, and publishes frozen bodies at their held
+pose (`agent.faults.freeze_cells`); the truth (dynamics, capture) moves on.
 
 Real time (`--realtime`): the same messages at wall-clock pace dt; each tick uses the latest
 command of each guardian; an agent silent for `agent_timeout_s` is lost.
@@ -34,6 +41,7 @@ import zenoh
 
 from agent import wire
 from agent.config import Scenario
+from agent.faults import FaultPlan, freeze_cells, held_poses
 from agent.perception import Phase
 from agent.pose_server import PoseServer
 from simulator.model import TruthEvent, WorldModel
@@ -45,7 +53,8 @@ class World:
     """One simulated swarm's world on one Zenoh session."""
 
     def __init__(self, session: zenoh.Session, keys: wire.Keys, scenario: Scenario, seed: int,
-                 *, realtime: bool = False, log: TextIO = sys.stderr):
+                 *, realtime: bool = False, log: TextIO = sys.stderr,
+                 faults: FaultPlan | None = None):
         self.session, self.keys, self.scenario = session, keys, scenario
         self.seed, self.realtime, self.log = int(seed), realtime, log
         self.model = WorldModel(scenario, seed)
@@ -61,6 +70,13 @@ class World:
         """guardian id -> tick it was declared lost (currently lost)"""
         self.ever_lost: set[int] = set()
         self.rejoined: set[int] = set()
+        self.heard: set[int] = set()
+        """lost guardians that showed life since (a new token, or a command)"""
+        self.faults = faults or FaultPlan()
+        self.held_out: set[int] = set()
+        """guardians a partition fault holds out at the current tick"""
+        self._held: dict[int, tuple] = {}
+        """frozen body -> (pos, vel) it keeps showing"""
         self.waiting_tick = -1
         self.cmds: dict[int, wire.Command] = {}
         self.latest: dict[int, tuple[wire.Command, float]] = {}
@@ -88,6 +104,8 @@ class World:
             return
         with self.cond:
             self.latest[cmd.id] = (cmd, time.monotonic())
+            if cmd.id in self.lost and cmd.tick >= self.lost[cmd.id]:
+                self.heard.add(cmd.id)
             if cmd.tick == self.waiting_tick:
                 self.cmds[cmd.id] = cmd
                 if self.live <= self.cmds.keys():
@@ -104,6 +122,8 @@ class World:
         with self.cond:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.tokens.add(gid)
+                if gid in self.lost:
+                    self.heard.add(gid)
             else:
                 self.tokens.discard(gid)
             self.cond.notify()
@@ -150,6 +170,7 @@ class World:
         out = []
         for gid in sorted(ids):
             self.live.discard(gid)
+            self.heard.discard(gid)
             self.lost[gid] = self.model.tick
             self.ever_lost.add(gid)
             out.append(TruthEvent("agent_lost", self.model.tick, self.model.t,
@@ -158,13 +179,43 @@ class World:
 
     def _rejoin(self) -> list[TruthEvent]:
         out = []
-        for gid in sorted(set(self.lost) & self.tokens):
+        back = set(self.lost) & self.tokens & (self.heard | self._partition_ended())
+        for gid in sorted(back - self.held_out):
             del self.lost[gid]
+            self.heard.discard(gid)
             self.live.add(gid)
             self.rejoined.add(gid)
             out.append(TruthEvent("agent_rejoined", self.model.tick, self.model.t,
                                   {"guardian": gid}))
         return out
+
+    def _partition_ended(self) -> set[int]:
+        """Guardians whose partition fault ended at the current tick."""
+        k = self.model.tick
+        return {a for a in self.faults.held_out(k - 1) if a not in self.held_out} if k else set()
+
+    def _fault_tick(self) -> list[TruthEvent]:
+        """(cond held) The faults due at this tick: events, partitions (lost/held out)."""
+        m = self.model
+        events = [TruthEvent("fault", m.tick, m.t, d) for d in self.faults.events_at(m.tick)]
+        self.held_out = self.faults.held_out(m.tick)
+        cut = (self.held_out & self.live)
+        if cut:
+            events += self._mark_lost(cut, "fault: partition")
+        return events
+
+    def _cells(self) -> list:
+        """The pose cells to publish for this tick: the truth, with frozen bodies held."""
+        cells = self.model.cells()
+        if not self.faults:
+            return cells
+        frozen = self.faults.frozen(self.model.tick)
+        for b in [b for b in self._held if b not in frozen]:
+            del self._held[b]
+        new = {b for b in frozen if b not in self._held}
+        if new:
+            self._held.update(held_poses(cells, new))
+        return freeze_cells(cells, self._held, self.scenario.cell_size)
 
     def _collect_lockstep(self) -> tuple[dict[int, wire.Command], list[TruthEvent]]:
         """Wait until every live guardian answered the current tick (or was declared lost)."""
@@ -225,10 +276,11 @@ class World:
             if self.stopping:
                 break
             with self.cond:
-                events = self._rejoin()
+                events = self._fault_tick() if self.faults else []
+                events += self._rejoin()
                 self.waiting_tick, self.cmds = k, {}
                 live = sorted(self.live)
-            self.server.publish(k, m.t, m.cells(), live)
+            self.server.publish(k, m.t, self._cells(), live)
             if self.realtime:
                 cmds, lost = self._collect_realtime(self.t_start + (k + 1) * m.dt)
             else:
@@ -293,12 +345,18 @@ def main(args) -> int:
     if args.duration is not None:
         overrides["timing.duration_s"] = args.duration
     scenario = load_scenario(args.config, overrides)
+    faults = None
+    if getattr(args, "faults", None):
+        from agent.faults import load_faults
+
+        faults = load_faults(args.faults, scenario)
     keys = wire.Keys(args.swarm)
     session = session_from_args(args)
     world = None
     summary: dict[str, Any] = {}
     try:
-        world = World(session, keys, scenario, scenario.seed, realtime=args.realtime)
+        world = World(session, keys, scenario, scenario.seed, realtime=args.realtime,
+                      faults=faults)
         signal.signal(signal.SIGINT, world.stop)
         signal.signal(signal.SIGTERM, world.stop)
         summary = world.run(args.start_timeout)
