@@ -235,7 +235,20 @@ def write_profile(directory: Path, swarm: str, guardians: int, tls: Tls | None =
         if tls is not None:
             mine["transport/link/tls/root_ca_certificate"] = str(Path(tls.ca).resolve())
         _write_private(prof.config(user), json.dumps(_tree(mine), indent=1) + "\n")
+    (directory / "profile.json").write_text(json.dumps(
+        {"swarm": swarm, "guardians": guardians, "tls": tls is not None}) + "\n")
     return prof
+
+
+def load_profile(directory: Path) -> Profile:
+    """A profile `write_profile` (or `mosquito credentials`) wrote earlier."""
+    directory = Path(directory)
+    try:
+        meta = json.loads((directory / "profile.json").read_text())
+        return Profile(directory, str(meta["swarm"]), int(meta["guardians"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ConfigError(f"{directory} holds no secure profile (profile.json); make one with "
+                          "`mosquito credentials --swarm NAME --agents N --out DIR`") from None
 
 
 # ---- a small PKI (openssl CLI) ----------------------------------------------------------------

@@ -8,12 +8,19 @@ Topology: one Zenoh router is the hub (the `mosquito run` launcher hosts it on l
 `mosquito router` runs one for several machines); every other process is a client that connects
 to it. Peers behind a router exchange nothing and peers that listen gossip into a full mesh that
 bypasses access control, so clients it is (see docs/architecture.md).
+
+Secure profile (`agent.security`): a process's credentials are a JSON Zenoh config fragment
+(its usrpwd user and password, the CA for `tls/` endpoints; the router's holds the access
+rules and the password dictionary). Give it as `--zenoh-config FILE`, or name it in the
+environment as `MOSQUITO_ZENOH_CREDENTIALS=FILE`, which is applied on top of any
+`--zenoh-config` file (the launcher does this for each child).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 from pathlib import Path
 
@@ -22,6 +29,7 @@ import zenoh
 from agent.errors import TransportError
 
 DEFAULT_ROUTER_PORT = 7447
+CREDENTIALS_ENV = "MOSQUITO_ZENOH_CREDENTIALS"
 
 
 def add_transport_args(parser: argparse.ArgumentParser) -> None:
@@ -47,8 +55,10 @@ def make_config(
     listen: list[str] | None = None,
     config_file: Path | None = None,
     extra: dict[str, object] | None = None,
+    credentials: Path | None = None,
 ) -> zenoh.Config:
-    """A Zenoh config: the file (if any), then mode, endpoints, no multicast, no delays.
+    """A Zenoh config: the file (if any), the credentials (`credentials`, else the file named
+    by $MOSQUITO_ZENOH_CREDENTIALS, if any), then mode, endpoints, no multicast, no delays.
 
     `extra` maps config paths ("transport/auth/usrpwd/user") to JSON values, applied last.
     """
@@ -58,14 +68,16 @@ def make_config(
         conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     except Exception as exc:  # zenoh raises ZError
         raise TransportError(f"cannot read Zenoh config {config_file}: {exc}") from None
-    settings: dict[str, object] = {
+    creds = credentials or os.environ.get(CREDENTIALS_ENV) or None
+    settings: dict[str, object] = _credentials(Path(creds)) if creds else {}
+    settings.update({
         "mode": mode,
         "scouting/multicast/enabled": False,
         "scouting/gossip/enabled": False,
         "scouting/delay": 0,
         "listen/endpoints": list(listen or []),
         "connect/endpoints": list(connect or []),
-    }
+    })
     if mode == "client":
         settings["connect/timeout_ms"] = 10_000
         settings["listen/endpoints"] = []
@@ -76,6 +88,28 @@ def make_config(
         except Exception as exc:
             raise TransportError(f"zenoh config {path} = {value!r} refused: {exc}") from None
     return conf
+
+
+def _credentials(path: Path) -> dict[str, object]:
+    """Config paths -> values of a JSON credentials file (nested maps flattened; the
+    access_control section stays whole)."""
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise TransportError(f"cannot read the credentials file {path}: {exc.strerror}; "
+                             f"check ${CREDENTIALS_ENV} or --zenoh-config") from None
+    except json.JSONDecodeError as exc:
+        raise TransportError(f"credentials file {path} is not JSON ({exc})") from None
+    out: dict[str, object] = {}
+
+    def walk(prefix: str, node: object) -> None:
+        if isinstance(node, dict) and prefix != "access_control":
+            for k, v in node.items():
+                walk(f"{prefix}/{k}" if prefix else k, v)
+        else:
+            out[prefix] = node
+    walk("", data)
+    return out
 
 
 def open_session(conf: zenoh.Config) -> zenoh.Session:

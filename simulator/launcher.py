@@ -20,8 +20,17 @@ Order (each step waits on a liveliness token, never on a sleep):
    point run the same teardown.
 
 Every child runs in its own session (process group) with its stdout/stderr in a log directory
-(`--logs DIR`, else a temporary one that is removed after a clean run). The router session runs
-no Python callback: the launcher watches tokens and events through ring channels it drains.
+(`--logs DIR`, else a temporary one that is removed after a clean run).
+
+`--secure`: fresh per-process credentials and the router's access-control rules
+(`agent.security.write_profile`, in the log directory) before anything starts; the hosted router
+loads the rules, each child gets its own credentials through $MOSQUITO_ZENOH_CREDENTIALS. With
+`--connect` (an external router) `--credentials DIR` names the profile that router was started
+with. `--faults FILE` (`agent.faults`) is validated against the scenario before anything
+starts and handed to the world and every agent; its schedule goes into the run metadata.
+
+The router session runs no Python callback: the launcher watches tokens and events through
+ring channels it drains.
 """
 
 from __future__ import annotations
@@ -72,6 +81,12 @@ class RunOptions:
     """how long to wait for every token (default: 30 s + 1.5 s per agent)"""
     foxglove: int | None = None
     """serve the run live to Foxglove on this WebSocket port (logs.foxglove_live), or None"""
+    secure: bool = False
+    """authenticated sessions and access control (agent.security)"""
+    credentials: Path | None = None
+    """an existing secure profile directory (implies secure; needed with `connect`)"""
+    faults: Path | None = None
+    """a faults TOML file (agent.faults), handed to the world and the agents"""
     agent_program: tuple[str, ...] = ("-m", "agent")
     """what the agents run, after the Python interpreter (a profiler or a benchmark's variant
     can wrap `agent.__main__.main`); it gets the `python -m agent` arguments"""
@@ -124,11 +139,12 @@ def _git_revision() -> str | None:
 class Child:
     """One supervised process in its own process group, output to files."""
 
-    def __init__(self, name: str, args: list[str], log_dir: Path):
+    def __init__(self, name: str, args: list[str], log_dir: Path,
+                 env: dict[str, str] | None = None):
         self.name = name
         self.out_path = log_dir / f"{name}.out"
         self.err_path = log_dir / f"{name}.err"
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
         with open(self.out_path, "wb") as out, open(self.err_path, "wb") as err:
             self.proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=err,
                                          stdin=subprocess.DEVNULL, start_new_session=True,
@@ -209,7 +225,28 @@ class Launcher:
                 "yet; run without --record")
         if opts.record is not None and Path(opts.record).exists():
             raise RunError(f"--record {opts.record} exists; give a new file name")
-        self.swarm = opts.swarm or f"run-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        self.faults = None
+        if opts.faults is not None:
+            from agent.faults import load_faults
+
+            self.faults = load_faults(opts.faults, self.scenario)
+        self.profile = None
+        if opts.credentials is not None:
+            from agent.security import load_profile
+
+            self.profile = load_profile(opts.credentials)
+            if opts.swarm is not None and opts.swarm != self.profile.swarm:
+                raise RunError(f"--credentials {opts.credentials} are for swarm "
+                               f"{self.profile.swarm!r}, not {opts.swarm!r}")
+            if self.profile.guardians < self.n:
+                raise RunError(f"--credentials {opts.credentials} hold {self.profile.guardians} "
+                               f"agents' credentials; this run has {self.n}")
+        elif opts.secure and opts.connect:
+            raise RunError("--secure with --connect needs --credentials DIR: the profile the "
+                           "external router was started with (mosquito credentials)")
+        self.secure = opts.secure or self.profile is not None
+        self.swarm = (self.profile.swarm if self.profile is not None and opts.swarm is None
+                      else opts.swarm) or f"run-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.keys = wire.Keys(self.swarm)
         self.children: dict[str, Child] = {}
         self.agents: list[Child] = []
@@ -224,9 +261,12 @@ class Launcher:
         from agent.transport import free_tcp_port, make_config, open_session
 
         o = self.opts
+        creds = None
+        if self.profile is not None:
+            creds = self.profile.config("launcher") if o.connect else self.profile.router
         if o.connect:
             self.endpoints = list(o.connect)
-            conf = make_config("client", o.connect, [], o.zenoh_config)
+            conf = make_config("client", o.connect, [], o.zenoh_config, credentials=creds)
         else:
             port = o.port or free_tcp_port()
             self.endpoints = [f"tcp/127.0.0.1:{port}"]
@@ -236,7 +276,7 @@ class Launcher:
 
                 extra = viewer_qos([viewer_zid(self.swarm, o.foxglove)])
             conf = make_config("router", [], self.endpoints + list(o.listen), o.zenoh_config,
-                               extra)
+                               extra, credentials=creds)
         self.session = open_session(conf)
         import zenoh
 
@@ -288,8 +328,14 @@ class Launcher:
             time.sleep(0.02)  # polling our own ring channels, not waiting for readiness
 
     # ---- the run ------------------------------------------------------------------------------
-    def _start(self, name: str, args: list[str]) -> Child:
-        child = Child(name, args, self.log_dir)
+    def _start(self, name: str, args: list[str], user: str | None = None) -> Child:
+        """Start a child; in the secure profile `user` names its credentials."""
+        env = None
+        if self.profile is not None:
+            from agent.transport import CREDENTIALS_ENV
+
+            env = {CREDENTIALS_ENV: str(self.profile.config(user or name).resolve())}
+        child = Child(name, args, self.log_dir, env)
         self.children[name] = child
         return child
 
@@ -311,15 +357,25 @@ class Launcher:
             self.log_dir = Path(self._tmp.name)
         config = self.log_dir / "scenario.toml"
         config.write_text(scenario_toml(s))
+        if self.secure and self.profile is None:
+            from agent.security import write_profile
+
+            self.profile = write_profile(self.log_dir / "secure", self.swarm, self.n)
         self._open()
         ep = self.endpoints[0]
-        print(f"mosquito run: swarm {self.swarm} on {ep}; live parameters: mosquito param "
-              f"--swarm {self.swarm} --connect {ep} h_des 0.8", file=self.log, flush=True)
+        creds = ""
+        if self.profile is not None:
+            from agent.transport import CREDENTIALS_ENV
+
+            creds = f"{CREDENTIALS_ENV}={self.profile.config('operator').resolve()} "
+        print(f"mosquito run: swarm {self.swarm} on {ep}; live parameters: {creds}mosquito "
+              f"param --swarm {self.swarm} --connect {ep} h_des 0.8", file=self.log, flush=True)
+        faults = ["--faults", str(Path(o.faults).resolve())] if self.faults else []
         timeout = o.start_timeout_s or 30.0 + 1.5 * self.n
         t0 = time.monotonic()
         world = self._start("world", ["-m", "simulator", "--swarm", self.swarm, "--config",
                                       str(config), "--seed", str(s.seed),
-                                      *(["--realtime"] if o.realtime else []),
+                                      *(["--realtime"] if o.realtime else []), *faults,
                                       *self._transport_args()])
         self._wait_tokens([self.keys.alive("world", 0)], "the world", timeout, [world])
         if o.record is not None:
@@ -343,7 +399,7 @@ class Launcher:
         for i in range(self.n):
             self.agents.append(self._start(f"agent{i}", [
                 *o.agent_program, "--id", str(i), "--swarm", self.swarm, "--config", str(config),
-                *self._transport_args()]))
+                *faults, *self._transport_args()], user=f"agent-{i}"))
         self._wait_tokens([self.keys.alive("agent", i) for i in range(self.n)],
                           f"{self.n} agents", timeout, [world, *self.children.values()])
         startup_s = time.monotonic() - t0
@@ -411,6 +467,8 @@ class Launcher:
                           for i, c in sorted(counters.items())},
             "startup_s": startup_s,
             "interrupted": bool(world.get("interrupted")),
+            "secure": self.secure,
+            "faults": len(self.faults.faults) if self.faults else 0,
         })
         if self.opts.record is not None:
             rec = self.children.get("recorder")
@@ -451,7 +509,8 @@ class Launcher:
                 "mode": "realtime" if self.opts.realtime else "lockstep",
                 "package_version": __version__, "git_revision": _git_revision(),
                 "host": socket.gethostname(), "endpoint": self.endpoints[0],
-                "command": sys.argv, "started_unix_s": time.time()}
+                "command": sys.argv, "started_unix_s": time.time(), "secure": self.secure,
+                "faults": self.faults.describe() if self.faults else []}
 
     def close(self) -> None:
         for child in self.children.values():

@@ -1,4 +1,4 @@
-"""`mosquito run`, `router`, `param`, `world` and `agent`: the swarm runtime's subcommands.
+"""`mosquito run`, `router`, `param`, `world`, `agent` and `credentials`: the runtime's commands.
 
 Imports here stay light (argparse only) so `mosquito --help` is fast; handlers import the rest.
 """
@@ -36,11 +36,36 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="loopback port of the hosted router (default: a free one)")
     p.add_argument("--logs", type=Path, default=None, metavar="DIR",
                    help="keep the children's stdout/stderr in DIR")
+    p.add_argument("--secure", action="store_true",
+                   help="authenticated sessions and access-control rules (agent.security): "
+                   "fresh credentials per process, generated from the scenario")
+    p.add_argument("--credentials", type=Path, default=None, metavar="DIR",
+                   help="an existing secure profile (mosquito credentials; implies --secure; "
+                   "needed with --connect)")
+    p.add_argument("--faults", type=Path, default=None, metavar="FILE",
+                   help="faults TOML (agent.faults): drop, delay, partition, stall, kill, freeze")
     from logs.foxglove_live import add_foxglove_arg
 
     add_foxglove_arg(p)
     add_transport_args(p)
     p.set_defaults(handler=_run)
+
+    p = sub.add_parser("credentials", help="make a secure profile for several machines",
+                       description="Per-process Zenoh credentials, the password dictionary and "
+                       "the router's access-control rules of one swarm (agent.security), and "
+                       "with --tls-host a test CA and router certificate (openssl). Start the "
+                       "router with --zenoh-config DIR/router.json5, every other process with "
+                       "--zenoh-config DIR/<user>.json5.")
+    p.add_argument("--swarm", required=True)
+    p.add_argument("--scenario", default=None, metavar="NAME_OR_FILE",
+                   help="the number of agents is the scenario's swarm.n")
+    p.add_argument("--agents", type=int, default=None, metavar="N",
+                   help="number of guardians (overrides the scenario)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--tls-host", action="append", default=[], metavar="HOST",
+                   help="the router's address or DNS name as clients dial it (repeatable): "
+                   "makes a CA and a router certificate for tls/ endpoints")
+    p.set_defaults(handler=_credentials)
 
     p = sub.add_parser("router", help="host a Zenoh router for several machines",
                        description="A router-mode Zenoh session; every process of a swarm "
@@ -86,7 +111,8 @@ def _run(args: argparse.Namespace) -> int:
                       duration=args.duration, realtime=args.realtime, record=args.record,
                       swarm=args.swarm, port=args.port, connect=args.connect,
                       listen=args.listen, zenoh_config=args.zenoh_config, logs=args.logs,
-                      foxglove=args.foxglove)
+                      foxglove=args.foxglove, secure=args.secure, credentials=args.credentials,
+                      faults=args.faults)
     summary = run(opts)
     if args.json:
         print(json.dumps(summary), flush=True)
@@ -113,6 +139,28 @@ def _router(args: argparse.Namespace) -> int:
         pass
     finally:
         session.close()
+    return 0
+
+
+def _credentials(args: argparse.Namespace) -> int:
+    from agent import security
+    from agent.config import load_scenario
+    from agent.errors import ConfigError
+
+    if args.agents is None and args.scenario is None:
+        raise ConfigError("give --scenario (its swarm.n agents) or --agents N")
+    n = args.agents
+    if n is None:
+        n = load_scenario(args.scenario).swarm.n
+    tls = security.make_tls(args.out / "tls", args.tls_host) if args.tls_host else None
+    prof = security.write_profile(args.out, args.swarm, n, tls)
+    print(f"mosquito credentials: swarm {args.swarm}, {n} agents, in {args.out}\n"
+          f"  router:  mosquito router --zenoh-config {prof.router} --listen "
+          f"{'tls' if tls else 'tcp'}/0.0.0.0:7447\n"
+          f"  agent i: python -m agent --id i --zenoh-config {args.out}/agent-i.json5 "
+          "--connect ...\n"
+          f"  others:  --zenoh-config {args.out}/<world|gs|recorder|viewer|operator|"
+          "launcher>.json5", flush=True)
     return 0
 
 
