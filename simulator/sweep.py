@@ -142,7 +142,18 @@ def plan(scenarios: Sequence[Scenario], trials: int | Sequence[int], seed: int,
             size += unit["count"]
         if batch:
             tasks.append({"seed": seed, "one_pursuit": one_pursuit, "units": batch})
+    tasks.sort(key=_cost, reverse=True)  # longest first: the pool's tail is short
     return tasks
+
+
+def _cost(task: Mapping[str, Any]) -> float:
+    """A guess of a task's work: trials x the time the intruder takes to arrive."""
+    total = 0.0
+    for u in task["units"]:
+        i = u["scenario"].intruder
+        arrival = i.arrival_s if i.arrival_s is not None else i.arrival_window_s[1]
+        total += u["count"] * u["scenario"].swarm.n * (arrival + 1.0)
+    return total
 
 
 _DRAWS: dict[tuple, Draws] = {}

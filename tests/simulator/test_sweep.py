@@ -91,6 +91,10 @@ def test_fig6_and_testbed_cli(tmp_path):
     r = json.loads(f6.read_text())
     assert np.shape(r["p_capture"]) == np.shape(r["eps_opt"]) == np.shape(r["omega_opt"]) == (1, 2)
     assert r["eps_opt"][0][0] in (0.3, 0.9) and r["omega_opt"][0][1] in (0.0, 1.0)
+    alt = reproduce.fig6(alphas=(0.25,), gammas=(0.5,), eps=(0.5,), omegas=(0.0,), trials=4,
+                         vary="rho_a", workers=1)
+    sc = alt["scenario"]
+    assert alt["vary"] == "rho_a" and sc["perception"]["rho_p"] == 0.5
     tb = tmp_path / "tb.json"
     assert main(["sweep", "testbed", "--latencies", "0,0.17", "--trials", "40",
                  "--curve-trials", "10", "--workers", "2", "--json", str(tb), "--plot",
