@@ -1,6 +1,6 @@
 """How much the Fig. 5 numbers depend on the modelling choices the paper leaves open.
 
-For a few orbits of Fig. 5 (the optimum found for each Gamma and a circular one), P_capture
+For a few orbits of Fig. 5 (the optimum of each Gamma, a near-circular and a radial one), P_capture
 with the project's defaults and with one choice changed at a time: the capture hold of
 Definition 1, the tick dt, the pursuit gains b and c, K_center (how saturated eq. (9) is), the
 intruder's arrival window and the guardians' sense of rotation. Same seeds everywhere (common
@@ -20,8 +20,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-#: (Gamma, R_min, v_max): the optima of the Fig. 5 maps and a circular orbit of each
-ORBITS = ((0.9, 0.066, 0.5), (0.9, 0.5, 0.75), (0.5, 0.0, 1.75), (0.5, 0.263, 1.375))
+#: (Gamma, R_min, v_max): the Fig. 5 optima, a near-circular orbit (Gamma 0.9), a radial one (0.5)
+ORBITS = ((0.9, 0.066, 0.5), (0.9, 0.5, 0.75), (0.5, 0.132, 1.5), (0.5, 0.0, 2.0))
 
 VARIANTS = {
     "defaults": {},
