@@ -86,7 +86,11 @@ def decide(
         r_t, v_t = seen.pos[k], seen.vel[k]
     else:
         r_t, v_t = np.zeros(2), np.zeros(2)
-    nb = seen.ids != (seen.target if pursuing else -1)  # avoid everything but the target
+    # eq. (14) is avoidance between guardians ("collisions between the pursuers", Section
+    # III-D): a guardian knows its teammates' ids (they fly one swarm), so S_avoid holds the
+    # perceived guardians and never the intruder, identified or not. This knowledge selects
+    # S_avoid only; the phase switch still waits for (A2). See docs/architecture.md.
+    nb = np.isin(seen.ids, bodies.ids[bodies.kinds == Kind.GUARDIAN])
     acc = guardian_accel(r, v, 1.0 if pursuing else 0.0, r_t, v_t, seen.pos, seen.vel, nb,
                          params)
     hidden = int(np.count_nonzero(seen.kind == Kind.UNKNOWN))

@@ -244,15 +244,15 @@ def _neighbours(scenario: Scenario, pos: np.ndarray, vel: np.ndarray, r_t: np.nd
                 v_t: np.ndarray, known: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bodies each guardian perceives for eq. (14), as `agent.controller.decide` selects them:
-    every body within the sense range but itself, minus its target. (A, N, N+1, 2) / (A, N, N+1).
-    """
+    every guardian within the sense range but itself, never the intruder. (A, N, N+1, 2) /
+    (A, N, N+1)."""
     a, n = pos.shape[:2]
     bodies_r = np.concatenate([pos, r_t[:, None, :]], axis=1)
     bodies_v = np.concatenate([vel, v_t[:, None, :]], axis=1)
     diff = bodies_r[:, None, :, :] - pos[:, :, None, :]
     seen = np.sqrt(np.sum(diff * diff, axis=-1)) <= scenario.sense_range
     seen[:, np.arange(n), np.arange(n)] = False
-    seen[:, :, n] &= ~known
+    seen[:, :, n] = False  # S_avoid holds guardians only (docs/architecture.md)
     r_nb = np.broadcast_to(bodies_r[:, None], (a, n, n + 1, 2))
     v_nb = np.broadcast_to(bodies_v[:, None], (a, n, n + 1, 2))
     return r_nb, v_nb, seen

@@ -21,6 +21,11 @@ PURE = [
     "simulator.dynamics",
     "simulator.initial",
     "simulator.outcome",
+    "simulator.batch",
+    "simulator.stats",
+    "ground_station.framing",
+    "ground_station.sticks",
+    "ground_station.natnet",
 ]
 FORBIDDEN = ("zenoh", "serial")
 
