@@ -35,9 +35,15 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run_all.py
 
-# Regenerates the few pictures committed under docs/img/.
+# Regenerates the few pictures committed under docs/img/ (the sweeps take 10-20 minutes).
 figures: $(STAMP)
-	$(PY) -m agent.figures docs/img
+	mkdir -p out/figures
+	$(MOSQUITO) theory --plot docs/img/fig3.png
+	$(MOSQUITO) run --scenario fig5 --agents 12 --seed 1 --duration 20 --record out/figures/demo.mcap
+	$(MOSQUITO) plot out/figures/demo.mcap -o docs/img/logs-plot.png
+	$(MOSQUITO) run --scenario testbed --seed 7 --duration 14 --record out/figures/tb7.mcap
+	$(MOSQUITO) animate out/figures/tb7.mcap -o docs/img/run.gif --start 3 --end 13 --fps 10 --size 360
+	$(PY) bench/make_figures.py --img docs/img --out out/figures
 
 clean:
 	rm -rf $(VENV) out *.egg-info
