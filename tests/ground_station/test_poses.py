@@ -56,7 +56,7 @@ def test_tracker_velocity_and_validity():
 def test_pure_modules_import_neither_zenoh_nor_serial():
     code = ("import sys; import ground_station.framing, ground_station.sticks, "
             "ground_station.natnet, ground_station.natnet_pack, ground_station.poses, "
-            "ground_station.vehicles; "
+            "ground_station.vehicles, ground_station.referee, ground_station.plant; "
             "bad = [m for m in ('zenoh', 'serial') if m in sys.modules]; "
             "print(bad); sys.exit(1 if bad else 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
