@@ -47,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="bench check, props off: READY, arm, sticks acknowledged, then the "
                    "Arduino's failsafe after the host falls silent; no Zenoh, no flight")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    from logs.foxglove_live import add_foxglove_arg
+
+    add_foxglove_arg(p)
     add_transport_args(p)
     p.set_defaults(handler=_ground_station)
 

@@ -128,7 +128,12 @@ def main(args) -> int:
     if args.connect:
         conf = make_config("client", args.connect, [], args.zenoh_config)
     elif args.listen:
-        conf = make_config("router", [], args.listen, args.zenoh_config)
+        extra = None
+        if getattr(args, "foxglove", None) is not None:  # a frozen viewer must not stall us
+            from logs.foxglove_live import viewer_qos, viewer_zid
+
+            extra = viewer_qos([viewer_zid(args.swarm, args.foxglove)])
+        conf = make_config("router", [], args.listen, args.zenoh_config, extra)
     else:
         raise TransportError("give --connect tcp/HOST:PORT (a router) or --listen "
                              "tcp/IP:PORT (host the router here)")
@@ -137,8 +142,16 @@ def main(args) -> int:
                           takeoff_timeout_s=args.takeoff_timeout,
                           wait_agents=not args.no_wait_agents, bypass_agents=args.bypass_agents)
     session = open_session(conf)
-    station = None
+    station = viewer = None
     try:
+        if getattr(args, "foxglove", None) is not None:  # the live view of the flight
+            from logs.foxglove_live import spawn_viewer, wait_viewer
+
+            endpoint = args.connect or [_loopback(ep) for ep in args.listen]
+            viewer = spawn_viewer(args.swarm, endpoint, args.foxglove, scenario=scenario)
+            wait_viewer(session, args.swarm, proc=viewer)
+            print(f"ground-station: Foxglove live view on ws://127.0.0.1:{args.foxglove}",
+                  file=sys.stderr, flush=True)
         station = Station(session, keys, scenario, vcfg, opts)
         interrupts = []
 
@@ -160,5 +173,18 @@ def main(args) -> int:
     finally:
         if station is not None:
             station.close()
+        if viewer is not None:
+            from logs.foxglove_live import stop_viewer
+
+            stop_viewer(viewer)
         session.close()
     return 0
+
+
+def _loopback(endpoint: str) -> str:
+    """Where a local process reaches a router listening on `endpoint` (0.0.0.0 -> 127.0.0.1)."""
+    proto, _, addr = endpoint.partition("/")
+    host, _, port = addr.rpartition(":")
+    if host in ("0.0.0.0", "[::]", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
