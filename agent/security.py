@@ -122,12 +122,14 @@ def _grants(keys: Keys, user: str) -> list[tuple[list[str], str, list[str]]]:
     if user in READERS:
         return [
             ([SUB], "ingress", [keys.all()]),
+            ([SUB], "egress", [keys.all()]),
             ([PUT], "egress", [keys.all()]),
             ([TOKEN], "ingress", [keys.alive(user, 0)]),
         ]
     if user == "launcher":
         return [
             ([SUB], "ingress", [keys.status_all(), keys.event_all()]),
+            ([SUB], "egress", [keys.all()]),
             ([PUT], "egress", [keys.status_all(), keys.event_all()]),
             ([LSUB, LQUERY], "ingress", [keys.alive_all()]),
             ([TOKEN, REPLY], "egress", [keys.alive_all()]),

@@ -75,9 +75,15 @@ def bus(tmp_path, swarm_name):
 
 
 def _put_then_marker(session, forged: list[str], marker: str, taps: list[Tap]) -> None:
-    """Put every forged key, then the marker, until each tap has the marker."""
+    """Put every forged key, then the marker; wait until each tap has the marker.
+
+    Each publisher first waits until it matches a subscriber (every key here has one: a tap
+    on the whole swarm), so a forged sample that does not arrive was dropped by the router's
+    rules, not by the publisher for want of a subscriber."""
     pubs = {k: session.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK)
             for k in [*forged, marker]}
+    for k, pub in pubs.items():  # a publisher sends nothing before it knows a subscriber
+        wait_for(lambda pub=pub: pub.matching_status.matching, 15, f"a subscriber of {k}")
     for k in forged:
         pubs[k].put(b"forged")
     pubs[marker].put(b"marker")
@@ -135,11 +141,30 @@ def test_agents_read_only_their_inputs_and_the_recorder_publishes_nothing(bus):
     everything = Tap(bus.client("viewer"), k.all())  # not rec: a session hears its own puts
     _put_then_marker(bus.client("agent-4"), [], k.cmd(4), [everything])
     _put_then_marker(op, [], k.param("h_des"), [everything, params])
-    _put_then_marker(rec, [k.pose(0, 0), k.clock(), k.cmd(0), k.param("c")], k.cmd(9), [])
     _put_then_marker(world, [], k.clock(), [everything])
     assert snoop.keys() == [k.param("h_des")] and others.keys() == []
     assert params.keys() == [k.param("h_des")]
-    assert everything.keys() == [k.cmd(4), k.param("h_des"), k.clock()]  # recorder: nothing
+    assert everything.keys() == [k.cmd(4), k.param("h_des"), k.clock()]
+    # the recorder may declare its readiness token and nothing else: its forged samples, then
+    # its token, cross the router in this order; the token reaches the launcher's session, the
+    # samples reach nobody
+    sup = bus.client("launcher")
+    seen = Tap(sup, k.status_all()), Tap(sup, k.event_all())
+    tokens: list[str] = []
+    live = sup.liveliness().declare_subscriber(k.alive_all(), zenoh.handlers.Callback(
+        lambda s: tokens.append(str(s.key_expr)), indirect=False))
+    forged = [k.pose(0, 0), k.clock(), k.cmd(0), k.param("c"), k.status(0), k.event("run_end")]
+    pubs = [rec.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            for key in forged]
+    for pub in pubs:
+        wait_for(lambda pub=pub: pub.matching_status.matching, 15, f"a subscriber of {pub}")
+        pub.put(b"forged")
+    token = rec.liveliness().declare_token(k.alive("recorder", 0))
+    wait_for(lambda: k.alive("recorder", 0) in tokens, 15, "the recorder's token")
+    assert seen[0].keys() == [] and seen[1].keys() == []
+    assert everything.keys() == [k.cmd(4), k.param("h_des"), k.clock()]
+    token.undeclare()
+    live.undeclare()
 
 
 def test_without_the_rules_the_same_forgery_gets_through(tmp_path, swarm_name):
@@ -181,3 +206,21 @@ def test_tls_a_trusted_client_connects_and_an_untrusted_one_does_not(tmp_path, s
                 "transport/link/tls/root_ca_certificate": str(tls.ca)}))
     finally:
         b.close()
+
+
+def test_the_honest_secure_run_gives_the_plain_run_s_commands(tmp_path):
+    from simulator.launcher import RunOptions, run
+    from tests import runs
+
+    out = {}
+    for secure in (False, True):
+        rec = tmp_path / f"secure-{secure}.mcap"
+        s = run(RunOptions(scenario="fig5", agents=3, seed=9, duration=2.0, record=rec,
+                           secure=secure))
+        assert s["secure"] is secure and s["ticks"] == 100 and s["agents_lost"] == []
+        assert s["record"]["received"] == s["record"]["written"]
+        out[secure] = (s, runs.commands(rec), runs.key_counts(rec))
+    (_, c0, k0), (_, c1, k1) = out[False], out[True]
+    assert len(c0) == 300 and c0 == c1  # seed for seed, every field but the stamp
+    strip = {key.split("/", 2)[2]: v for key, v in k0.items()}
+    assert strip == {key.split("/", 2)[2]: v for key, v in k1.items()}  # the same samples
