@@ -420,25 +420,31 @@ def _non_negative(name: str, value: float) -> None:
         raise ConfigError(f"{name} = {value} must be a finite number >= 0")
 
 
-def _build(cls: type, raw: Any, section: str) -> Any:
+def build_dataclass(cls: type, raw: Any, where: str) -> Any:
+    """A frozen dataclass from a TOML table, every value type-checked (nested dataclasses,
+    enums, optionals and tuples included). The one typed loader of the project: scenarios here,
+    the ground station's vehicles file too. Raises ConfigError naming `where.field`."""
     if not isinstance(raw, Mapping):
-        raise ConfigError(f"[{section}] must be a table, got {raw!r}")
+        raise ConfigError(f"[{where}] must be a table, got {raw!r}")
     hints = get_type_hints(cls)
     names = {f.name for f in fields(cls)}
     unknown = sorted(set(raw) - names)
     if unknown:
         raise ConfigError(
-            f"unknown key(s) {', '.join(f'{section}.{k}' for k in unknown)}: "
-            f"[{section}] allows {', '.join(sorted(names))}"
+            f"unknown key(s) {', '.join(f'{where}.{k}' for k in unknown)}: "
+            f"[{where}] allows {', '.join(sorted(names))}"
         )
     kwargs = {}
     for f in fields(cls):
         if f.name not in raw:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ConfigError(f"missing {section}.{f.name}")
+                raise ConfigError(f"missing {where}.{f.name}")
             continue
-        kwargs[f.name] = _coerce(f"{section}.{f.name}", hints[f.name], raw[f.name])
+        kwargs[f.name] = _coerce(f"{where}.{f.name}", hints[f.name], raw[f.name])
     return cls(**kwargs)
+
+
+_build = build_dataclass
 
 
 def _coerce(name: str, hint: Any, value: Any) -> Any:
@@ -448,6 +454,8 @@ def _coerce(name: str, hint: Any, value: Any) -> Any:
             return None
         inner = [a for a in args if a is not type(None)]
         return _coerce(name, inner[0], value)
+    if dataclasses.is_dataclass(hint):
+        return build_dataclass(hint, value, name)
     if isinstance(hint, type) and issubclass(hint, enum.Enum):
         try:
             return hint(value)
@@ -476,7 +484,11 @@ def _coerce(name: str, hint: Any, value: Any) -> Any:
             raise ConfigError(f"{name} = {value!r} must be a string")
         return value
     if origin is tuple:
-        if not isinstance(value, list | tuple) or len(value) != len(args):
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{name} = {value!r} must be a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(f"{name}[{k}]", args[0], v) for k, v in enumerate(value))
+        if len(value) != len(args):
             raise ConfigError(f"{name} = {value!r} must be a list of {len(args)} values")
         pairs = enumerate(zip(args, value, strict=True))
         return tuple(_coerce(f"{name}[{k}]", a, v) for k, (a, v) in pairs)

@@ -26,8 +26,9 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, get_args, get_origin, get_type_hints
+from typing import Any
 
+from agent.config import build_dataclass
 from agent.errors import ConfigError
 from ground_station.poses import Axis
 from ground_station.sticks import ChannelConfig, StickConfig
@@ -240,65 +241,20 @@ def validate_sticks(st: StickConfig, where: str) -> None:
 
 
 def build(cls: type, raw: Any, where: str) -> Any:
-    """A frozen dataclass from a TOML table, every value type-checked."""
-    if not isinstance(raw, Mapping):
-        raise ConfigError(f"[{where}] must be a table, got {raw!r}")
-    hints = get_type_hints(cls)
-    names = {f.name for f in fields(cls)}
-    unknown = sorted(set(raw) - names)
-    if unknown:
-        raise ConfigError(f"unknown key(s) {', '.join(f'{where}.{k}' for k in unknown)}: "
-                          f"[{where}] allows {', '.join(sorted(names))}")
-    kwargs = {}
-    for f in fields(cls):
-        if f.name not in raw:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ConfigError(f"missing {where}.{f.name}")
-            continue
-        kwargs[f.name] = _coerce(f"{where}.{f.name}", hints[f.name], raw[f.name])
-    return cls(**kwargs)
+    """A frozen dataclass from a TOML table: the project's one typed loader, with one rule more
+    for this file: every number is finite (no inf in a vehicle's limits)."""
+    obj = build_dataclass(cls, raw, where)
+    _finite_fields(obj, where)
+    return obj
 
 
-def _coerce(name: str, hint: Any, value: Any) -> Any:
-    origin, args = get_origin(hint), get_args(hint)
-    if args and type(None) in args:
-        inner = [a for a in args if a is not type(None)][0]
-        return None if value is None else _coerce(name, inner, value)
-    if dataclasses.is_dataclass(hint):
-        return build(hint, value, name)
-    if isinstance(hint, type) and issubclass(hint, enum.Enum):
-        try:
-            return hint(value)
-        except ValueError:
-            allowed = ", ".join(repr(m.value) for m in hint)
-            raise ConfigError(f"{name} = {value!r} must be one of {allowed}") from None
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{name} = {value!r} must be true or false")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{name} = {value!r} must be an integer")
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value) \
-                or math.isinf(value):
-            raise ConfigError(f"{name} = {value!r} must be a finite number")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{name} = {value!r} must be a string")
-        return value
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{name} = {value!r} must be a list")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(f"{name}[{k}]", args[0], v) for k, v in enumerate(value))
-        if len(value) != len(args):
-            raise ConfigError(f"{name} = {value!r} must be a list of {len(args)} values")
-        return tuple(_coerce(f"{name}[{k}]", a, v)
-                     for k, (a, v) in enumerate(zip(args, value, strict=True)))
-    raise ConfigError(f"{name}: unsupported type {hint!r}")  # pragma: no cover
+def _finite_fields(obj: Any, where: str) -> None:
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{where}.{f.name} = {value!r} must be a finite number")
+        if dataclasses.is_dataclass(value):
+            _finite_fields(value, f"{where}.{f.name}")
 
 
 def _merge(base: Mapping, over: Any, where: str) -> dict:
