@@ -15,6 +15,9 @@ from agent.config import Scenario
 from agent.control import LawParams, guardian_accel, law_params
 from agent.perception import Kind, Phase, perceive
 
+_GUARDIAN = int(Kind.GUARDIAN)
+_UNKNOWN = int(Kind.UNKNOWN)
+
 
 @dataclass(frozen=True)
 class Bodies:
@@ -90,10 +93,12 @@ def decide(
     # III-D): a guardian knows its teammates' ids (they fly one swarm), so S_avoid holds the
     # perceived guardians and never the intruder, identified or not. This knowledge selects
     # S_avoid only; the phase switch still waits for (A2). See docs/architecture.md.
-    nb = np.isin(seen.ids, bodies.ids[bodies.kinds == Kind.GUARDIAN])
+    teammates = {i for i, k in zip(bodies.ids.tolist(), bodies.kinds.tolist(), strict=True)
+                 if k == _GUARDIAN}
+    nb = np.array([i in teammates for i in seen.ids.tolist()], dtype=bool)
     acc = guardian_accel(r, v, 1.0 if pursuing else 0.0, r_t, v_t, seen.pos, seen.vel, nb,
                          params)
-    hidden = int(np.count_nonzero(seen.kind == Kind.UNKNOWN))
+    hidden = int(np.count_nonzero(seen.kind == _UNKNOWN))
     phase = Phase.PURSUIT if pursuing else Phase.SWARMING
     return Decision(np.asarray(acc, dtype=float), phase, MemoryState(seen.known, seen.target),
                     hidden)

@@ -35,6 +35,10 @@ class Phase(enum.IntEnum):
     FAILSAFE = 3  # commands or mocap went stale: hold / land
 
 
+_UNKNOWN = int(Kind.UNKNOWN)
+_INTRUDER = int(Kind.INTRUDER)
+
+
 def update_identity(
     dist: np.ndarray, known: np.ndarray, rho_p: float, rho_a: float
 ) -> np.ndarray:
@@ -90,17 +94,16 @@ def perceive(
     pos = np.asarray(pos, dtype=float).reshape(-1, 2)
     vel = np.asarray(vel, dtype=float).reshape(-1, 2)
     kinds = np.asarray(kinds, dtype=np.int64)
-    others = ids != self_id
     d = np.sqrt(np.sum((pos - np.asarray(self_pos, dtype=float)) ** 2, axis=-1))
-    seen = others & (d <= sense_range)
-    order = np.argsort(ids[seen], kind="stable")
-    ids_s, pos_s, vel_s = ids[seen][order], pos[seen][order], vel[seen][order]
-    kinds_s, d_s = kinds[seen][order], d[seen][order]
-    was_known = np.array([int(i) in known for i in ids_s], dtype=bool)
+    idx = np.flatnonzero((ids != self_id) & (d <= sense_range))
+    idx = idx[np.argsort(ids[idx], kind="stable")]  # sorted by id: a fixed summation order
+    ids_s, pos_s, vel_s, kinds_s, d_s = ids[idx], pos[idx], vel[idx], kinds[idx], d[idx]
+    id_list = ids_s.tolist()
+    was_known = np.array([i in known for i in id_list], dtype=bool)
     now_known = update_identity(d_s, was_known, rho_p, rho_a)
-    shown = np.where(now_known, kinds_s, Kind.UNKNOWN)
-    new_known = frozenset(int(i) for i in ids_s[now_known])
-    intruders = now_known & (kinds_s == Kind.INTRUDER)
+    shown = np.where(now_known, kinds_s, _UNKNOWN)
+    new_known = frozenset(i for i, k in zip(id_list, now_known.tolist(), strict=True) if k)
+    intruders = now_known & (kinds_s == _INTRUDER)
     if target is not None and target in new_known and np.any(intruders & (ids_s == target)):
         new_target = target
     elif np.any(intruders & (d_s <= rho_p)):
