@@ -118,8 +118,9 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
         return zenoh.open(conf)
     except Exception as exc:
         raise TransportError(
-            f"cannot open a Zenoh session ({exc}); is the router running and the --connect "
-            "endpoint right?"
+            f"cannot open a Zenoh session ({exc}); is the router running, the --connect "
+            "endpoint right and, with a secure router, the credentials (--zenoh-config or "
+            f"${CREDENTIALS_ENV}) those it was given?"
         ) from None
 
 
