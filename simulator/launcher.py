@@ -403,10 +403,10 @@ class Launcher:
         self._wait_tokens([self.keys.alive("agent", i) for i in range(self.n)],
                           f"{self.n} agents", timeout, [world, *self.children.values()])
         startup_s = time.monotonic() - t0
-        print(f"mosquito run: {self.n} agents up in {startup_s:.1f} s; running "
-              f"{s.timing.duration_s:g} s of {s.name} "
-              f"({'real time' if o.realtime else 'lockstep'})", file=self.log, flush=True)
-        try:
+        try:  # the line is inside: a Ctrl-C right after it still gets the summary
+            print(f"mosquito run: {self.n} agents up in {startup_s:.1f} s; running "
+                  f"{s.timing.duration_s:g} s of {s.name} "
+                  f"({'real time' if o.realtime else 'lockstep'})", file=self.log, flush=True)
             self._supervise(world)
         except KeyboardInterrupt:  # Ctrl-C during the run: tear down, report what ran
             print("mosquito run: interrupted, tearing down", file=self.log, flush=True)
