@@ -3,10 +3,14 @@
 plant -> fake Motive (NatNet 4.1, UDP) -> ground station -> guardian processes -> ground station
 -> ptys -> fake Arduinos -> PPM -> plant, every box a real process. The scenario is the testbed
 (five vehicles, 170 ms actuation delay, Section IV) with an intruder at v_T = 1 m/s on a line
-through guardian 0's start position, passing it at t = 1 s. For seed 3 the plain simulation
-(`simulator.batch.run_batch`, the world's draws and rules) captures at t = 2.2 s with guardian 0,
-and keeps doing so with 40 or 80 ms more delay than the scenario's, so the HIL loop's extra
-latency (PPM frame and plant step quantisation, a few ms of software) must not change it.
+through guardian 0's start position, passing it at t = 1 s, and collision avoidance reaching
+rho_avoid = 0.6 m (= rho_a) instead of the testbed's 2.0 m: with 2.0 m in a 3 x 3 m volume the
+outcome hinged on 20 ms of latency (guardian 0 captured at 2.0 s with 170-210 ms, guardian 4 at
+3.5 s with 230 ms and more), which made a comparison with the plain simulation a coin toss. With
+0.6 m the plain simulation (`simulator.batch.run_batch`, the world's draws and rules) captures
+with the same guardian at about 2.1-2.2 s for every delay from 170 to 270 ms (checked below), so
+the HIL loop's extra latency (PPM frame and plant step quantisation, a few ms of software, the
+machine's stalls) must not change it.
 
 Tolerance: same outcome, same capturer, capture time within 0.5 s of the simulation's; the
 swarm moves (mean speed at least half the simulation's) and stays where the simulation's swarm
@@ -58,11 +62,16 @@ def reference_swarm(scenario, seed):
 def test_hil_loop_captures_as_the_simulation_does(procs, tmp_path):
     scenario = with_overrides(load_scenario("testbed"), {
         "name": "hil-test", "seed": SEED, "intruder.v_t": 1.0, "intruder.aim": "guardian",
-        "intruder.aim_guardian": 0, "intruder.arrival_s": 1.0, "timing.duration_s": 5.0})
+        "intruder.aim_guardian": 0, "intruder.arrival_s": 1.0, "timing.duration_s": 5.0,
+        "gains.rho_avoid": 0.6})
     path = tmp_path / "hil-test.toml"
     path.write_text(scenario_toml(scenario))
     ref = run_batch(scenario, np.array([SEED]))
-    assert ref.captured[0] and ref.capturer[0] == 0  # the premise of this test
+    assert ref.captured[0]  # the premise of this test: a capture that latency does not change
+    for delay in (0.19, 0.21, 0.23, 0.25, 0.27):
+        later = run_batch(with_overrides(scenario, {"vehicle.delay_s": delay}), np.array([SEED]))
+        assert later.captured[0] and later.capturer[0] == ref.capturer[0], delay
+        assert abs(later.t_capture[0] - ref.t_capture[0]) <= T_TOL / 2, delay
     r_ref, v_ref = reference_swarm(scenario, SEED)
 
     record = tmp_path / "hil.mcap"
