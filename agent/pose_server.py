@@ -4,8 +4,11 @@ Whoever owns the poses (the world in simulation, the ground station with motion 
 one `PoseServer` per session. For every tick or mocap frame k:
 
 1. `publish(k, t, cells, live)` stores the frame, puts one `PoseCell` per occupied cell on
-   `Keys.pose(cx, cy)` (publishers declared once per cell and kept), then one `Clock` listing the
-   occupied cells (and, in lockstep, the guardians the world waits for);
+   `Keys.pose(cx, cy)` (a publisher per cell, declared on first use and undeclared once its cell
+   has been empty for `history` frames: a body that flies away, like the intruder after its
+   pass, would otherwise leave a publisher per cell it crossed, in this process and in the
+   router, for ever), then one `Clock` listing the occupied cells (and, in lockstep, the
+   guardians the world waits for);
 2. a queryable on `Keys.pose_all()` answers fetches for the last `history` frames (see
    `agent.wire.fetch_parameters`): an agent that jumped beyond its subscribed cells, or that
    looks for itself at start-up, gets exactly the cells it needs, and counts them.
@@ -39,6 +42,9 @@ class PoseServer:
         self.fetches: Counter[str] = Counter()
         """fetches answered: "cells" (cells sent), "body", "unknown_tick", "bad" """
         self._pubs: dict[wire.Cell, zenoh.Publisher] = {}
+        self._last_used: dict[wire.Cell, int] = {}
+        """cell -> the last frame published on it (publishers of cells long empty go)"""
+        self._frame_no = 0
         self._frames: OrderedDict[int, tuple[float, dict[wire.Cell, bytes], dict[int, wire.Cell]]]
         self._frames = OrderedDict()
         self._lock = threading.Lock()
@@ -69,9 +75,16 @@ class PoseServer:
                 live: Iterable[int] = ()) -> wire.Clock:
         """Store, publish every cell of the frame, then its clock; return the clock sent."""
         payloads = self.serve(tick, t, cells)
+        self._frame_no += 1
         for cell, payload in payloads.items():
             self._publisher(cell).put(payload)
+            self._last_used[cell] = self._frame_no
         self.published["pose"] += len(payloads)
+        if len(self._pubs) > 2 * len(payloads) + 16:  # cheap test first, then the sweep
+            old = [c for c, k in self._last_used.items() if k <= self._frame_no - self.history]
+            for c in old:
+                self._pubs.pop(c).undeclare()
+                del self._last_used[c]
         clock = wire.Clock(src=self.src, tick=int(tick), t=float(t),
                            cells=tuple(sorted(payloads)), live=tuple(int(i) for i in live))
         self._clock_pub.put(wire.encode(clock))
