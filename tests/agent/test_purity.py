@@ -21,6 +21,8 @@ PURE = [
     "simulator.dynamics",
     "simulator.initial",
     "simulator.outcome",
+    "agent.faults",
+    "agent.security",
     "simulator.batch",
     "simulator.stats",
     "ground_station.framing",
