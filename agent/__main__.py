@@ -10,7 +10,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from agent.errors import MosquitoError
+from agent.cli import module_main
 
 
 def add_agent_args(parser: argparse.ArgumentParser) -> None:
@@ -27,17 +27,15 @@ def add_agent_args(parser: argparse.ArgumentParser) -> None:
     add_transport_args(parser)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m agent", description=__doc__.split("\n")[0])
-    add_agent_args(parser)
-    args = parser.parse_args(argv)
+def _run(args: argparse.Namespace) -> int:
     from agent.node import main as node_main
 
-    try:
-        return node_main(args)
-    except MosquitoError as exc:
-        print(f"agent {args.id}: error: {exc}", file=sys.stderr)
-        return 2
+    return node_main(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return module_main("python -m agent", __doc__.split("\n")[0], add_agent_args, _run,
+                       lambda args: f"agent {args.id}", argv)
 
 
 if __name__ == "__main__":

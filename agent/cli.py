@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from agent import __version__
 from agent.errors import MosquitoError
@@ -49,6 +49,28 @@ def build_parser() -> argparse.ArgumentParser:
             raise
         module.register(sub)
     return parser
+
+
+def module_main(
+    prog: str,
+    description: str,
+    add_args: Callable[[argparse.ArgumentParser], None],
+    handler: Callable[[argparse.Namespace], int | None],
+    label: str | Callable[[argparse.Namespace], str],
+    argv: Sequence[str] | None = None,
+) -> int:
+    """A `python -m PACKAGE.MODULE` entry point under the same rule as `mosquito`: parse with
+    `add_args`, run `handler(args)`; a MosquitoError becomes one line `LABEL: error: ...` on
+    stderr and exit code 2."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    add_args(parser)
+    args = parser.parse_args(argv)
+    try:
+        return int(handler(args) or 0)
+    except MosquitoError as exc:
+        name = label(args) if callable(label) else label
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -291,15 +291,7 @@ def add_args(parser) -> None:
 
 
 if __name__ == "__main__":
-    import argparse
+    from agent.cli import module_main
 
-    p = argparse.ArgumentParser(prog="python -m ground_station.fake_arduino",
-                                description=__doc__.split("\n")[0])
-    add_args(p)
-    from agent.errors import MosquitoError
-
-    try:
-        sys.exit(main(p.parse_args()))
-    except MosquitoError as exc:
-        print(f"fake-arduino: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+    sys.exit(module_main("python -m ground_station.fake_arduino", __doc__.split("\n")[0], add_args,
+                         main, "fake-arduino"))

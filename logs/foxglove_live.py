@@ -45,7 +45,7 @@ from typing import Any
 import msgpack
 
 from agent import wire
-from agent.errors import ConfigError, MosquitoError, TransportError
+from agent.errors import ConfigError, TransportError
 
 DEFAULT_PORT = 8765
 DEFAULT_HOST = "127.0.0.1"
@@ -335,18 +335,15 @@ class Viewer:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from agent.cli import module_main
     from agent.transport import add_transport_args
 
-    parser = argparse.ArgumentParser(prog="python -m logs.foxglove_live",
-                                     description=__doc__.split("\n\n")[0])
-    add_view_args(parser)
-    add_transport_args(parser)
-    args = parser.parse_args(argv)
-    try:
-        return serve(args)
-    except MosquitoError as exc:
-        print(f"foxglove viewer: error: {exc}", file=sys.stderr)
-        return 2
+    def add_args(parser: argparse.ArgumentParser) -> None:
+        add_view_args(parser)
+        add_transport_args(parser)
+
+    return module_main("python -m logs.foxglove_live", __doc__.split("\n\n")[0], add_args,
+                       serve, "foxglove viewer", argv)
 
 
 def add_view_args(parser: argparse.ArgumentParser) -> None:

@@ -30,7 +30,7 @@ import msgpack
 from mcap.writer import CompressionType, Writer
 
 from agent import wire
-from agent.errors import LogError, MosquitoError
+from agent.errors import LogError
 from logs import layout
 
 _STAMP_TAIL = b"\xa5stamp\xcf"  # msgpack: fixstr "stamp", then uint64 (every stamp > 2^32 ns)
@@ -246,17 +246,11 @@ def _linger(rec: Recorder, quiet_s: float) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from agent.cli import module_main
     from logs.commands import add_record_args
 
-    parser = argparse.ArgumentParser(prog="python -m logs.recorder", description=__doc__.split(
-        "\n\n")[0])
-    add_record_args(parser)
-    args = parser.parse_args(argv)
-    try:
-        return record(args)
-    except MosquitoError as exc:
-        print(f"recorder: error: {exc}", file=sys.stderr)
-        return 2
+    return module_main("python -m logs.recorder", __doc__.split("\n\n")[0], add_record_args,
+                       record, "recorder", argv)
 
 
 if __name__ == "__main__":

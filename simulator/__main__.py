@@ -11,7 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from agent.errors import MosquitoError
+from agent.cli import module_main
 
 
 def add_world_args(parser: argparse.ArgumentParser) -> None:
@@ -35,18 +35,15 @@ def add_world_args(parser: argparse.ArgumentParser) -> None:
     add_transport_args(parser)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m simulator",
-                                     description=__doc__.split("\n")[0])
-    add_world_args(parser)
-    args = parser.parse_args(argv)
+def _run(args: argparse.Namespace) -> int:
     from simulator.world import main as world_main
 
-    try:
-        return world_main(args)
-    except MosquitoError as exc:
-        print(f"world: error: {exc}", file=sys.stderr)
-        return 2
+    return world_main(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return module_main("python -m simulator", __doc__.split("\n")[0], add_world_args, _run,
+                       "world", argv)
 
 
 if __name__ == "__main__":
