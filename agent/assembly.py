@@ -11,8 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from agent.cells import Cell
 from agent.controller import Bodies
-from agent.wire import Cell, Clock, PoseCell
+from agent.messages import Clock, PoseCell
 
 
 @dataclass

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.config import Scenario
-from agent.control import LawParams, guardian_accel, law_params
+from agent.control import LawParams, guardian_accel
 from agent.perception import Kind, Phase, perceive
 
 _GUARDIAN = int(Kind.GUARDIAN)
@@ -34,7 +34,7 @@ class Bodies:
 
     @staticmethod
     def merge(cells: list) -> Bodies:
-        """Concatenate wire.PoseCell samples (any order; `perceive` sorts by id)."""
+        """Concatenate `agent.messages.PoseCell` samples (any order; `perceive` sorts by id)."""
         if not cells:
             return Bodies(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)),
                           np.zeros((0, 2)))
@@ -64,11 +64,6 @@ class Decision:
     hidden: int
     """bodies perceived whose identity (A2) withheld from the controller this tick"""
     own_pose_missing: bool = False
-
-
-def params_for(scenario: Scenario, h_des: float | None = ...) -> LawParams:
-    """Law parameters with an optional live h_des (see `agent.control.law_params`)."""
-    return law_params(scenario, h_des)
 
 
 def decide(

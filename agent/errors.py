@@ -30,3 +30,11 @@ class LogError(MosquitoError):
 
 class HardwareError(MosquitoError):
     """Mocap, serial port or Arduino trouble in the ground station."""
+
+
+class FutureSchemaError(WireError):
+    """A sample or log written by a newer mosquito-swarm (schema version above this code's)."""
+
+
+class MissingExtraError(MosquitoError):
+    """A command needs an optional dependency that is not installed (`agent.extras.require`)."""

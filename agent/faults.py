@@ -64,9 +64,10 @@ from typing import Any
 
 import numpy as np
 
+from agent.cells import Cell, cells_of
 from agent.config import Scenario
 from agent.errors import ConfigError
-from agent.wire import Cell, PoseCell, cells_of
+from agent.messages import INTRUDER_ID, PoseCell
 
 KINDS = ("drop", "delay", "partition", "stall", "kill", "freeze")
 _WINDOWED = ("drop", "delay", "partition", "freeze")
@@ -78,7 +79,6 @@ _FIELDS = {
     "kill": {"agents"},
     "freeze": {"bodies"},
 }
-INTRUDER_ID = 1000  # simulator.initial.INTRUDER_ID (agent/ imports no simulator module)
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ One process per guardian; it shares state with nobody except through Zenoh, and 
 simulation, a mocap frame on hardware; the same code path):
 
 1. Pose cells arrive only from the 3 x 3 block of cells around the cell the guardian occupied
-   at its last tick (`wire.neighbourhood`): the transport never delivers a body it could not
+   at its last tick (`neighbourhood`): the transport never delivers a body it could not
    perceive. A sample from any other cell is counted (`out_of_range_samples`, must stay 0).
 2. The clock message of tick k lists the occupied cells. The tick is complete once every
    occupied subscribed cell has arrived (cells may arrive after the clock).
@@ -18,8 +18,10 @@ simulation, a mocap frame on hardware; the same code path):
    parameters in force.
 5. It re-declares its subscriptions around its new cell (`resubscribes`).
 
-Threads: Zenoh callbacks (indirect=False) only put raw payloads on one queue; a single processing
-thread (the main thread) decodes, assembles and decides. A readiness liveliness token
+Threads: the pose and clock callbacks (indirect=False, on Zenoh's thread) decode each sample and
+file it into the tick assembly under a lock, and wake the processing thread (the main thread)
+once per complete tick through a queue; parameter and `run_end` samples go on that queue raw.
+The main thread decides, publishes and re-subscribes. A readiness liveliness token
 `alive/agent/<id>` is declared after the subscribers. Status goes out every
 `timing.status_every` ticks, on every phase change and at exit (SIGINT, SIGTERM, the world's
 `run_end` event).
@@ -46,13 +48,15 @@ from typing import TextIO
 import numpy as np
 import zenoh
 
-from agent import wire
 from agent.assembly import TickAssembler, usable_bodies
+from agent.cells import Cell, cell_of, cells_for_disk, neighbourhood
 from agent.config import Scenario
 from agent.controller import Decision, MemoryState, decide
 from agent.errors import ConfigError
 from agent.faults import FaultPlan
+from agent.keys import Keys, fetch_parameters
 from agent.live import LiveParams
+from agent.messages import Clock, Command, DropCounter, PoseCell, Status, encode
 from agent.perception import Phase
 
 READY, PARAM, END, STOP = range(4)
@@ -81,7 +85,7 @@ BLOCK = zenoh.CongestionControl.BLOCK
 class AgentNode:
     """One guardian on one Zenoh session."""
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys, gid: int, scenario: Scenario,
+    def __init__(self, session: zenoh.Session, keys: Keys, gid: int, scenario: Scenario,
                  *, fetch_timeout_s: float = 2.0, late_after_s: float = 0.3,
                  log: TextIO = sys.stderr, faults: FaultPlan | None = None):
         self.session, self.keys, self.gid, self.scenario = session, keys, int(gid), scenario
@@ -93,7 +97,7 @@ class AgentNode:
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.lock = threading.Lock()
         """guards what the Zenoh callbacks touch: asm, drops, rx, subscribed, _accepting"""
-        self.drops = wire.DropCounter()
+        self.drops = DropCounter()
         self.rx: Counter[str] = Counter()
         """counters kept by the Zenoh callbacks (under the lock)"""
         self.c: Counter[str] = Counter()
@@ -107,14 +111,14 @@ class AgentNode:
         self.refused_seq = 0
         self.phase = Phase.SWARMING
         self.tick = -1
-        self.subscribed: frozenset[wire.Cell] = frozenset()
-        self._cell: wire.Cell | None = None
-        self._accepting: frozenset[wire.Cell] = frozenset()
-        self._subs: dict[wire.Cell, zenoh.Subscriber] = {}
+        self.subscribed: frozenset[Cell] = frozenset()
+        self._cell: Cell | None = None
+        self._accepting: frozenset[Cell] = frozenset()
+        self._subs: dict[Cell, zenoh.Subscriber] = {}
         self._fixed: list = []
         self.end_reason = ""
         self.faults = faults or FaultPlan()
-        self._fault_dropped: dict[int, set[wire.Cell]] = {}
+        self._fault_dropped: dict[int, set[Cell]] = {}
         """tick -> cells whose sample a drop fault took (under the lock)"""
         self._stalls = list(self.faults.stalls(self.gid))
         self._kill_tick = self.faults.kill_tick(self.gid)
@@ -139,14 +143,14 @@ class AgentNode:
                 return
             self._file_pose(pc)
 
-    def _file_pose(self, pc: wire.PoseCell) -> None:
+    def _file_pose(self, pc: PoseCell) -> None:
         """(lock held) A decoded pose sample reaches the tick assembly."""
         if not self.asm.add_cell(pc):
             self.rx["stale_samples"] += 1
         else:
             self._signal_if_ready()
 
-    def _fault_pose(self, pc: wire.PoseCell) -> bool:
+    def _fault_pose(self, pc: PoseCell) -> bool:
         """(lock held) Apply partition, drop and delay faults; True if the sample is taken."""
         f, tick = self.faults, pc.tick
         if f.partitioned(self.gid, tick):
@@ -191,7 +195,7 @@ class AgentNode:
                     return
             self._file_clock(clock)
 
-    def _file_clock(self, clock: wire.Clock) -> None:
+    def _file_clock(self, clock: Clock) -> None:
         """(lock held) A decoded clock reaches the tick assembly."""
         if not self.asm.add_clock(clock, time.monotonic()):
             self.rx["stale_clocks"] += 1
@@ -225,7 +229,7 @@ class AgentNode:
             s.declare_subscriber(k.event("run_end"), self._on(END)),
         ]
 
-    def locate(self) -> wire.Cell | None:
+    def locate(self) -> Cell | None:
         """Find the own cell by a fetch (the pose source may not be up yet: retry)."""
         said = False
         while True:
@@ -244,12 +248,12 @@ class AgentNode:
             if not self._handle(item):
                 return None
 
-    def resubscribe(self, cell: wire.Cell) -> None:
+    def resubscribe(self, cell: Cell) -> None:
         """Subscribe to the 3 x 3 cells around `cell` (declare new ones, then drop old ones)."""
         if cell == self._cell:
             return
         self._cell = cell
-        new = wire.neighbourhood(cell)
+        new = neighbourhood(cell)
         if new == self.subscribed:
             return
         old = self.subscribed
@@ -323,9 +327,9 @@ class AgentNode:
         self.publish_status()  # tells `mosquito param` it arrived
 
     def fetch(self, tick: int | None, cells=None, body: int | None = None,
-              count: bool = True) -> list[wire.PoseCell]:
+              count: bool = True) -> list[PoseCell]:
         """Cells of `tick` from the pose source's queryable (blocking this thread only)."""
-        params = wire.fetch_parameters(tick, cells, body)
+        params = fetch_parameters(tick, cells, body)
         out = []
         try:
             replies = self.session.get(f"{self.keys.pose_all()}?{params}",
@@ -345,8 +349,8 @@ class AgentNode:
             self.c["cells_fetched"] += len(out)
         return out
 
-    def act(self, clock: wire.Clock, cells: dict[wire.Cell, wire.PoseCell],
-            dropped: frozenset[wire.Cell] = frozenset()) -> None:
+    def act(self, clock: Clock, cells: dict[Cell, PoseCell],
+            dropped: frozenset[Cell] = frozenset()) -> None:
         """Decide and publish tick `clock.tick` from its assembled (and fetched) cells; cells
         a fault `dropped` are neither used nor fetched (only the own cell is looked for)."""
         while self._stalls and clock.tick >= self._stalls[0][0]:
@@ -362,11 +366,11 @@ class AgentNode:
                 own = pc
         if own is None:
             self.c["own_pose_missing"] += 1
-            needed: set[wire.Cell] = set()
+            needed: set[Cell] = set()
             pos = None
         else:
             pos = own.positions[own.ids.index(self.gid)]
-            needed = set(wire.cells_for_disk(pos, self.sense_range, self.cell_size))
+            needed = set(cells_for_disk(pos, self.sense_range, self.cell_size))
             needed = ((needed & occupied) - dropped) | {own.cell}
             missing = needed - set(cells)
             if missing:
@@ -384,13 +388,13 @@ class AgentNode:
             d = Decision(np.zeros(2), Phase.FAILSAFE, before, 0)
         else:
             d = decide(self.gid, bodies, before, self.scenario, self.law)
-        cmd = wire.Command(
+        cmd = Command(
             id=self.gid, tick=clock.tick, t=clock.t, acc=(float(d.acc[0]), float(d.acc[1])),
             phase=int(d.phase), target=d.state.target,
             inputs=tuple((pc.cell[0], pc.cell[1], pc.tick) for pc in used),
             known_in=tuple(sorted(before.known)), target_in=before.target,
             param_seq=self.live.seq, h_des=self.live.h_des, gains=self._gains)
-        self._cmd_pub.put(wire.encode(cmd))
+        self._cmd_pub.put(encode(cmd))
         self.c["published"] += 1
         self.c["ticks"] += 1
         self.c["hidden_identities"] += d.hidden
@@ -398,7 +402,7 @@ class AgentNode:
         changed = d.phase != self.phase
         self.phase = d.phase
         if pos is not None:
-            self.resubscribe(wire.cell_of(pos, self.cell_size))
+            self.resubscribe(cell_of(pos, self.cell_size))
         if changed or clock.tick % self.scenario.timing.status_every == 0:
             self.publish_status()
 
@@ -413,12 +417,12 @@ class AgentNode:
         out["param_refused_seq"] = self.refused_seq
         return {k: int(v) for k, v in out.items()}
 
-    def publish_status(self) -> wire.Status:
+    def publish_status(self) -> Status:
         counters = self.counters()
-        st = wire.Status(id=self.gid, tick=self.tick, phase=int(self.phase),
+        st = Status(id=self.gid, tick=self.tick, phase=int(self.phase),
                          target=self.memory.target, cells=tuple(sorted(self.subscribed)),
                          counters=counters)
-        self._status_pub.put(wire.encode(st))
+        self._status_pub.put(encode(st))
         return st
 
     def _late_cells(self) -> float | None:
@@ -474,7 +478,7 @@ def main(args) -> int:
 
     overrides = {"seed": args.seed} if args.seed is not None else {}
     scenario = load_scenario(args.config, overrides)
-    keys = wire.Keys(args.swarm)
+    keys = Keys(args.swarm)
     faults = None
     if getattr(args, "faults", None):
         from agent.faults import load_faults

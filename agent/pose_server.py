@@ -10,7 +10,7 @@ one `PoseServer` per session. For every tick or mocap frame k:
    router, for ever), then one `Clock` listing the occupied cells (and, in lockstep, the
    guardians the world waits for);
 2. a queryable on `Keys.pose_all()` answers fetches for the last `history` frames (see
-   `agent.wire.fetch_parameters`): an agent that jumped beyond its subscribed cells, or that
+   `agent.keys.fetch_parameters`): an agent that jumped beyond its subscribed cells, or that
    looks for itself at start-up, gets exactly the cells it needs, and counts them.
 
 `serve(k, t, cells)` stores a frame without publishing it (the world's tick 0, so agents can
@@ -26,13 +26,16 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import zenoh
 
-from agent import wire
+from agent.cells import Cell
+from agent.errors import WireError
+from agent.keys import Keys, parse_fetch_parameters
+from agent.messages import Clock, PoseCell, encode
 
 
 class PoseServer:
     """Publishes pose frames cell by cell and serves recent frames to fetches."""
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys, src: str, history: int = 64):
+    def __init__(self, session: zenoh.Session, keys: Keys, src: str, history: int = 64):
         self.session = session
         self.keys = keys
         self.src = src
@@ -41,11 +44,11 @@ class PoseServer:
         """samples put, by key class ("pose", "clock")"""
         self.fetches: Counter[str] = Counter()
         """fetches answered: "cells" (cells sent), "body", "unknown_tick", "bad" """
-        self._pubs: dict[wire.Cell, zenoh.Publisher] = {}
-        self._last_used: dict[wire.Cell, int] = {}
+        self._pubs: dict[Cell, zenoh.Publisher] = {}
+        self._last_used: dict[Cell, int] = {}
         """cell -> the last frame published on it (publishers of cells long empty go)"""
         self._frame_no = 0
-        self._frames: OrderedDict[int, tuple[float, dict[wire.Cell, bytes], dict[int, wire.Cell]]]
+        self._frames: OrderedDict[int, tuple[float, dict[Cell, bytes], dict[int, Cell]]]
         self._frames = OrderedDict()
         self._lock = threading.Lock()
         self._clock_pub = session.declare_publisher(
@@ -53,7 +56,7 @@ class PoseServer:
         self._queryable = session.declare_queryable(
             keys.pose_all(), zenoh.handlers.Callback(self._on_query, indirect=False))
 
-    def _publisher(self, cell: wire.Cell) -> zenoh.Publisher:
+    def _publisher(self, cell: Cell) -> zenoh.Publisher:
         pub = self._pubs.get(cell)
         if pub is None:
             pub = self.session.declare_publisher(
@@ -61,9 +64,9 @@ class PoseServer:
             self._pubs[cell] = pub
         return pub
 
-    def serve(self, tick: int, t: float, cells: Iterable[wire.PoseCell]) -> dict[wire.Cell, bytes]:
+    def serve(self, tick: int, t: float, cells: Iterable[PoseCell]) -> dict[Cell, bytes]:
         """Store a frame for fetches (without publishing it); return its cell payloads."""
-        payloads = {c.cell: wire.encode(c) for c in cells}
+        payloads = {c.cell: encode(c) for c in cells}
         where = {i: c.cell for c in cells for i in c.ids}
         with self._lock:
             self._frames[int(tick)] = (float(t), payloads, where)
@@ -71,8 +74,8 @@ class PoseServer:
                 self._frames.popitem(last=False)
         return payloads
 
-    def publish(self, tick: int, t: float, cells: Sequence[wire.PoseCell],
-                live: Iterable[int] = ()) -> wire.Clock:
+    def publish(self, tick: int, t: float, cells: Sequence[PoseCell],
+                live: Iterable[int] = ()) -> Clock:
         """Store, publish every cell of the frame, then its clock; return the clock sent."""
         payloads = self.serve(tick, t, cells)
         self._frame_no += 1
@@ -85,23 +88,23 @@ class PoseServer:
             for c in old:
                 self._pubs.pop(c).undeclare()
                 del self._last_used[c]
-        clock = wire.Clock(src=self.src, tick=int(tick), t=float(t),
+        clock = Clock(src=self.src, tick=int(tick), t=float(t),
                            cells=tuple(sorted(payloads)), live=tuple(int(i) for i in live))
-        self._clock_pub.put(wire.encode(clock))
+        self._clock_pub.put(encode(clock))
         self.published["clock"] += 1
         return clock
 
-    def _empty(self, tick: int, t: float, cell: wire.Cell) -> bytes:
+    def _empty(self, tick: int, t: float, cell: Cell) -> bytes:
         none = np.zeros((0, 2))
-        return wire.encode(wire.PoseCell.build(self.src, tick, t, cell, (), (), none, none))
+        return encode(PoseCell.build(self.src, tick, t, cell, (), (), none, none))
 
     def _on_query(self, query: zenoh.Query) -> None:
         """Zenoh thread: answer from memory only, never block."""
         p = query.parameters
         try:
-            tick, cells, body = wire.parse_fetch_parameters(
+            tick, cells, body = parse_fetch_parameters(
                 {name: p.values(name) for name in ("tick", "cells", "body")})
-        except wire.WireError as exc:
+        except WireError as exc:
             self.fetches["bad"] += 1
             query.reply_err(str(exc).encode())
             return

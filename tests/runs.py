@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
-from agent import wire
+from agent.messages import Event, decode
 from logs.reader import open_log
 
 
@@ -13,17 +13,17 @@ def commands(path: Path) -> dict[tuple[int, int], dict]:
     """(guardian, tick) -> the recorded command's fields without the wall-clock stamp."""
     out = {}
     for _topic, _args, msg in open_log(path).wire_messages(("cmd",)):
-        c = wire.decode("cmd", msg.data)
+        c = decode("cmd", msg.data)
         d = dict(c.__dict__)
         d.pop("stamp")
         out[(c.id, c.tick)] = d
     return out
 
 
-def events(path: Path, kind: str | None = None) -> list[wire.Event]:
+def events(path: Path, kind: str | None = None) -> list[Event]:
     out = []
     for _topic, _args, msg in open_log(path).wire_messages(("event",)):
-        ev = wire.decode("event", msg.data)
+        ev = decode("event", msg.data)
         if kind is None or ev.kind == kind:
             out.append(ev)
     return out
@@ -33,7 +33,7 @@ def poses(path: Path) -> dict[int, dict[int, tuple[float, float]]]:
     """tick -> body id -> recorded position."""
     out: dict[int, dict[int, tuple[float, float]]] = {}
     for _topic, _args, msg in open_log(path).wire_messages(("pose",)):
-        pc = wire.decode("pose", msg.data)
+        pc = decode("pose", msg.data)
         for i, p in zip(pc.ids, pc.positions.tolist(), strict=True):
             out.setdefault(pc.tick, {})[i] = tuple(p)
     return out

@@ -4,7 +4,7 @@ NatNet and serial-frame parsers.
 Corpus: hypothesis builds a few thousand msgpack maps from the message schemas (right and
 wrong field names, types and schema versions) and a few thousand real messages; a seeded numpy
 generator mutates them (truncations, bit flips, insertions, deletions, splices, random bytes)
-into 100,000 payloads. Only payloads that `agent.wire.decode` refuses (with WireError, the one
+into 100,000 payloads. Only payloads that `agent.messages.decode` refuses (with WireError, the one
 error it may raise) are sent: every one of them must then be dropped and counted by the
 process it reaches. (A well-formed message with false content is a different attack, the one
 the secure profile's access control answers: nobody but the pose source may publish poses.)
@@ -30,10 +30,24 @@ import zenoh
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from agent import wire
+from agent.cells import neighbourhood
 from agent.errors import WireError
+from agent.keys import Keys
+from agent.messages import (
+    Clock,
+    Command,
+    Event,
+    Param,
+    PoseCell,
+    Status,
+    decode,
+    describe_schemas,
+    encode,
+)
 from agent.transport import free_tcp_port, make_config, open_session
-from ground_station import framing, natnet, natnet_pack
+from ground_station import framing
+from ground_station.natnet import pack as natnet_pack
+from ground_station.natnet import parse as natnet
 from logs.reader import open_log
 from tests.runs import key_counts
 from tests.support import ROOT, wait_for
@@ -55,7 +69,7 @@ _value = st.recursive(_scalar, lambda inner: st.one_of(
 
 
 def _schema_maps(topic: str) -> st.SearchStrategy[bytes]:
-    names = [n for n in wire.describe_schemas()[topic] if n != "v"]
+    names = [n for n in describe_schemas()[topic] if n != "v"]
     field_values = st.fixed_dictionaries({}, optional={n: _value for n in names})
     version = st.sampled_from([1, 1, 1, 0, 2, -1, "1", None, 1.0])
     extra = st.dictionaries(st.text(max_size=6), _value, max_size=2)
@@ -71,14 +85,14 @@ def _real_messages(rng: np.random.Generator, n: int) -> list[bytes]:
         pos, vel = rng.normal(size=(m, 2)), rng.normal(size=(m, 2))
         cells = [(int(x), int(y)) for x, y in rng.integers(-4, 4, size=(3, 2))]
         out += [
-            wire.encode(wire.PoseCell.build("world", k, k * 0.02, cells[0], range(m),
+            encode(PoseCell.build("world", k, k * 0.02, cells[0], range(m),
                                             [0] * m, pos, vel)),
-            wire.encode(wire.Clock("world", k, k * 0.02, tuple(cells), (0, 1, 2))),
-            wire.encode(wire.Command(0, k, k * 0.02, (0.1, -0.2), 0, None, ((0, 0, k),), (),
+            encode(Clock("world", k, k * 0.02, tuple(cells), (0, 1, 2))),
+            encode(Command(0, k, k * 0.02, (0.1, -0.2), 0, None, ((0, 0, k),), (),
                                      None, 0, None)),
-            wire.encode(wire.Param("h_des", 0.5, k)),
-            wire.encode(wire.Event("run_end", k, 0.0, "world", {"ticks": k})),
-            wire.encode(wire.Status(0, k, 0, None, tuple(cells), {"received": k})),
+            encode(Param("h_des", 0.5, k)),
+            encode(Event("run_end", k, 0.0, "world", {"ticks": k})),
+            encode(Status(0, k, 0, None, tuple(cells), {"received": k})),
         ]
     return out
 
@@ -129,11 +143,11 @@ def mutate(corpus: list[bytes], n: int, rng: np.random.Generator) -> list[bytes]
 
 
 def hostile(topic: str, payloads: list[bytes]) -> list[bytes]:
-    """The payloads wire.decode refuses; anything but WireError fails the test."""
+    """The payloads decode refuses; anything but WireError fails the test."""
     bad = []
     for p in payloads:
         try:
-            wire.decode(topic, p)
+            decode(topic, p)
         except WireError:
             bad.append(p)
     return bad
@@ -150,7 +164,7 @@ def _scenario(tmp: Path) -> Path:
     return path
 
 
-def _plan(keys: wire.Keys, rng: np.random.Generator) -> list[tuple[str, str, int]]:
+def _plan(keys: Keys, rng: np.random.Generator) -> list[tuple[str, str, int]]:
     """(key, topic the payload is built for, count) of the 100,000 samples."""
     plan = [(keys.pose(cx, cy), "pose", 0) for cx in range(-4, 4) for cy in range(-4, 4)]
     shares = rng.multinomial(40_000, [1 / len(plan)] * len(plan))
@@ -170,7 +184,7 @@ def _plan(keys: wire.Keys, rng: np.random.Generator) -> list[tuple[str, str, int
 def test_a_live_swarm_drops_and_counts_100k_hostile_samples(procs, tmp_path, swarm_name):
     rng = np.random.default_rng(SEED)
     corpus = _hypothesis_corpus(250) + _real_messages(rng, 400)
-    keys = wire.Keys(swarm_name)
+    keys = Keys(swarm_name)
     plan = _plan(keys, rng)
     by_topic = Counter()
     for _, topic, count in plan:
@@ -245,7 +259,7 @@ def test_a_live_swarm_drops_and_counts_100k_hostile_samples(procs, tmp_path, swa
         c = final["counters"]
         cell = re.search(rf"agent {g}: ready in cell \((-?\d+), (-?\d+)\)",
                          (logs / f"agent{g}.err").read_text())
-        block = wire.neighbourhood((int(cell[1]), int(cell[2])))
+        block = neighbourhood((int(cell[1]), int(cell[2])))
         assert c["resubscribes"] == 0  # at rest: the same cells all along
         pose_sent = sum(sent[keys.pose(*b)] for b in block)
         assert c["dropped_pose"] == pose_sent and c["out_of_range_samples"] == 0
@@ -265,7 +279,7 @@ def test_a_live_swarm_drops_and_counts_100k_hostile_samples(procs, tmp_path, swa
     for msg in open_log(rec).messages(topics=[keys.clock(), keys.cmd(0)]):
         topic = "clock" if msg.topic.endswith("clock") else "cmd"
         try:
-            wire.decode(topic, msg.data)
+            decode(topic, msg.data)
         except WireError:
             undecodable[msg.topic] += 1
     assert undecodable[keys.clock()] == sent[keys.clock()]
@@ -274,7 +288,7 @@ def test_a_live_swarm_drops_and_counts_100k_hostile_samples(procs, tmp_path, swa
 
 def _tick(smp, ticks: list[int]) -> None:
     try:
-        ticks[0] = max(ticks[0], wire.decode("clock", smp.payload.to_bytes()).tick)
+        ticks[0] = max(ticks[0], decode("clock", smp.payload.to_bytes()).tick)
     except WireError:
         pass
 

@@ -1,4 +1,4 @@
-"""The README's tour runs as written (STYLE 11): every `mosquito ...` line between the
+"""The README's tour runs as written: every `mosquito ...` line between the
 readme-test markers is executed, in order, in a fresh directory, as a user would type it."""
 
 from __future__ import annotations

@@ -18,8 +18,10 @@ import numpy as np
 import pytest
 import zenoh
 
-from agent import wire
+from agent.cells import cell_of
 from agent.config import load_scenario
+from agent.keys import Keys
+from agent.messages import Clock, Command, Param, PoseCell, decode, encode
 from agent.perception import Kind, Phase
 from agent.pose_server import PoseServer
 from agent.transport import make_config, open_session
@@ -33,21 +35,21 @@ class Hub:
 
     def __init__(self, swarm: str, scenario: str):
         self.ep = endpoint()
-        self.keys = wire.Keys(swarm)
+        self.keys = Keys(swarm)
         self.scenario = load_scenario(scenario)
         self.router = open_session(make_config("router", listen=[self.ep]))
         self.s = open_session(make_config("client", connect=[self.ep]))
         self.server = PoseServer(self.s, self.keys, "test")
         self.cmds: queue.Queue = queue.Queue()
         self.sub = self.s.declare_subscriber(self.keys.cmd_all(), zenoh.handlers.Callback(
-            lambda smp: self.cmds.put(wire.decode("cmd", smp.payload.to_bytes())),
+            lambda smp: self.cmds.put(decode("cmd", smp.payload.to_bytes())),
             indirect=False))
 
     def cells(self, tick: int, bodies: dict[int, tuple[float, float]],
-              untracked: frozenset[int] = frozenset()) -> list[wire.PoseCell]:
+              untracked: frozenset[int] = frozenset()) -> list[PoseCell]:
         by_cell: dict = {}
         for i in sorted(bodies):
-            by_cell.setdefault(wire.cell_of(np.array(bodies[i]), self.scenario.cell_size),
+            by_cell.setdefault(cell_of(np.array(bodies[i]), self.scenario.cell_size),
                                []).append(i)
         out = []
         for cell in sorted(by_cell):
@@ -55,7 +57,7 @@ class Hub:
             kinds = [Kind.INTRUDER if i == INTRUDER else Kind.GUARDIAN for i in ids]
             pos = np.array([bodies[i] for i in ids], dtype=float)
             valid = [i not in untracked for i in ids] if untracked else []
-            out.append(wire.PoseCell.build("test", tick, tick * 0.02, cell, ids, kinds, pos,
+            out.append(PoseCell.build("test", tick, tick * 0.02, cell, ids, kinds, pos,
                                            np.zeros_like(pos), valid))
         return out
 
@@ -69,14 +71,14 @@ class Hub:
         return p
 
     def tick(self, tick: int, bodies, clock_first: bool = False,
-             untracked: frozenset[int] = frozenset()) -> wire.Command:
+             untracked: frozenset[int] = frozenset()) -> Command:
         cells = self.cells(tick, bodies, untracked)
         if clock_first:  # cells after their clock: the agent must wait for them
             self.server.serve(tick, tick * 0.02, cells)
-            self.s.put(self.keys.clock(), wire.encode(wire.Clock(
+            self.s.put(self.keys.clock(), encode(Clock(
                 "test", tick, tick * 0.02, tuple(c.cell for c in cells))))
             for c in cells:
-                self.s.put(self.keys.pose(*c.cell), wire.encode(c))
+                self.s.put(self.keys.pose(*c.cell), encode(c))
         else:
             self.server.publish(tick, tick * 0.02, cells)
         cmd = self.cmds.get(timeout=20)
@@ -177,8 +179,8 @@ def test_live_parameters_apply_from_the_next_tick_and_bad_ones_are_refused(hub, 
     seq = cmd.param_seq + 1  # straight on the wire this time; the agent acknowledges by status
     acks = queue.Queue()
     sub = hub.s.declare_subscriber(hub.keys.status(0), zenoh.handlers.Callback(
-        lambda smp: acks.put(wire.decode("status", smp.payload.to_bytes())), indirect=False))
-    hub.s.put(hub.keys.param("k_avoid"), wire.encode(wire.Param("k_avoid", 1.5, seq)))
+        lambda smp: acks.put(decode("status", smp.payload.to_bytes())), indirect=False))
+    hub.s.put(hub.keys.param("k_avoid"), encode(Param("k_avoid", 1.5, seq)))
     while acks.get(timeout=20).counters["param_seq"] != seq:
         pass
     sub.undeclare()

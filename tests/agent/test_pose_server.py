@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent import wire
+from agent.keys import Keys
+from agent.messages import PoseCell
 from agent.pose_server import PoseServer
 from agent.transport import make_config, open_session
 
@@ -12,11 +13,11 @@ from agent.transport import make_config, open_session
 def test_a_body_flying_away_leaves_no_publisher_per_cell_behind(swarm_name):
     s = open_session(make_config("peer"))  # no endpoints: a session of its own
     try:
-        server = PoseServer(s, wire.Keys(swarm_name), "world", history=8)
-        home = wire.PoseCell.build("world", 0, 0.0, (0, 0), [0], [0], np.zeros((1, 2)),
+        server = PoseServer(s, Keys(swarm_name), "world", history=8)
+        home = PoseCell.build("world", 0, 0.0, (0, 0), [0], [0], np.zeros((1, 2)),
                                    np.zeros((1, 2)))
         for k in range(300):  # body 1 crosses a new cell every frame; body 0 stays home
-            away = wire.PoseCell.build("world", k, 0.0, (k + 1, 0), [1], [1],
+            away = PoseCell.build("world", k, 0.0, (k + 1, 0), [1], [1],
                                        [[k + 1.5, 0.5]], [[50.0, 0.0]])
             server.publish(k, 0.02 * k, [home, away])
             assert len(server._pubs) <= 2 * 2 + 16 + 1
