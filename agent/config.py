@@ -6,15 +6,20 @@ anything starts; a bad file is refused with a `ConfigError` that names the field
 the rule it breaks (for example eq. (3), 0 < c < u_max / rho_a). Presets live beside this module
 in `scenarios/*.toml` and are found by name (`fig5`, `static`, `testbed`).
 
-Sweeps and command-line overrides use `dataclasses.replace` through `with_overrides`; no module
-holds parameters of its own.
+Overrides are dotted keys (``{"swarm.n": 12}``): `load_scenario` applies them to the file's
+data, `with_overrides` to a loaded scenario (through `dataclasses.replace`, each value checked as
+the loader checks it; sweeps build thousands). `toml_text` is the one TOML writer
+(`scenario_toml` for the children of a run). No module holds parameters of its own.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
+import json
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -274,11 +279,41 @@ def load_scenario(name_or_file: str | Path, overrides: Mapping[str, Any] | None 
 
 
 def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario:
-    """A validated copy of `scenario` with dotted-key overrides (``{"swarm.n": 12}``)."""
+    """A validated copy of `scenario` with dotted-key overrides (``{"swarm.n": 12}``).
+
+    ``section.field`` keys go through `dataclasses.replace`, each value type-checked as the
+    TOML loader checks it; anything else (``seed``, a whole section, an unknown key) through
+    the scenario's plain data. Either way the result and the ConfigError are those of
+    `scenario_from_dict` on the overridden `to_dict()`."""
+    by_section: dict[str, dict[str, Any]] = {}
+    for key, value in overrides.items():
+        section, dot, name = key.partition(".")
+        if not dot or section not in _SECTIONS or name not in _hints(_SECTIONS[section]):
+            return _with_overrides_as_data(scenario, overrides)
+        by_section.setdefault(section, {})[name] = value
+    changes = {}
+    for section, cls in _SECTIONS.items():  # in the loader's order, so errors come in its order
+        if section not in by_section:
+            continue
+        values, hints = by_section[section], _hints(cls)
+        changes[section] = dataclasses.replace(getattr(scenario, section), **{
+            f.name: _coerce(f"{section}.{f.name}", hints[f.name], values[f.name])
+            for f in fields(cls) if f.name in values})
+    result = dataclasses.replace(scenario, **changes)
+    validate(result)
+    return result
+
+
+def _with_overrides_as_data(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario:
     data = scenario.to_dict()
     for key, value in overrides.items():
         _set_dotted(data, key, value)
     return scenario_from_dict(data)
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return get_type_hints(cls)
 
 
 def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
@@ -515,3 +550,67 @@ def _plain(value: Any) -> Any:
     if isinstance(value, float) and math.isinf(value):
         return "inf"
     return value
+
+
+# ---- writing TOML ----------------------------------------------------------------------------
+
+
+def scenario_toml(scenario: Scenario) -> str:
+    """TOML text that `load_scenario` reads back as the same scenario (children get this)."""
+    return toml_text(scenario.to_dict())
+
+
+def toml_text(data: Mapping[str, Any]) -> str:
+    """TOML text of plain data that `tomllib` reads back as equal data: root values first, then
+    each table (nested ones as ``[a.b]``) and list of tables (``[[a]]``) in order. Values are
+    booleans, numbers, strings and lists of them (inline); None is left out, as `to_dict`
+    leaves it out. Raises ConfigError for anything else."""
+    return "\n".join(_toml_table((), data, "")) + "\n"
+
+
+def _toml_table(path: tuple[str, ...], table: Mapping[str, Any], header: str) -> list[str]:
+    lines = [header] if header else []
+    lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in table.items()
+              if v is not None and not _is_table(v) and not _is_table_list(v)]
+    for k, v in table.items():
+        sub = (*path, _toml_key(k))
+        if _is_table(v):
+            lines += ["", *_toml_table(sub, v, f"[{'.'.join(sub)}]")]
+        elif _is_table_list(v):
+            for item in v:
+                lines += ["", *_toml_table(sub, item, f"[[{'.'.join(sub)}]]")]
+    return lines
+
+
+def _is_table(v: Any) -> bool:
+    return isinstance(v, Mapping)
+
+
+def _is_table_list(v: Any) -> bool:
+    return isinstance(v, list | tuple) and bool(v) and all(isinstance(x, Mapping) for x in v)
+
+
+def _toml_key(k: Any) -> str:
+    k = str(k)
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else _toml_string(k)
+
+
+def _toml_string(v: str) -> str:
+    return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, enum.Enum):
+        return _toml_value(v.value)
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return _toml_string(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()
+                               if x is not None) + "}"
+    raise ConfigError(f"cannot write {v!r} to TOML")

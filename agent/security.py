@@ -46,7 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agent.errors import ConfigError
-from agent.wire import Keys
+from agent.keys import Keys
 
 #: messages of Zenoh's access_control rules (zenoh 1.x)
 PUT = "put"
@@ -297,3 +297,25 @@ def make_tls(directory: Path, hosts: list[str], name: str = "mosquito",
     os.chmod(key, 0o600)
     os.chmod(ca_key, 0o600)
     return Tls(ca=ca, cert=cert, key=key)
+
+
+def credentials_command(args) -> int:
+    """The handler of `mosquito credentials`: write a profile (and with --tls-host a test CA),
+    print how each process uses it."""
+    from agent.config import load_scenario
+
+    if args.agents is None and args.scenario is None:
+        raise ConfigError("give --scenario (its swarm.n agents) or --agents N")
+    n = args.agents
+    if n is None:
+        n = load_scenario(args.scenario).swarm.n
+    tls = make_tls(args.out / "tls", args.tls_host) if args.tls_host else None
+    prof = write_profile(args.out, args.swarm, n, tls)
+    print(f"mosquito credentials: swarm {args.swarm}, {n} agents, in {args.out}\n"
+          f"  router:  mosquito router --zenoh-config {prof.router} --listen "
+          f"{'tls' if tls else 'tcp'}/0.0.0.0:7447\n"
+          f"  agent i: python -m agent --id i --zenoh-config {args.out}/agent-i.json5 "
+          "--connect ...\n"
+          f"  others:  --zenoh-config {args.out}/<world|gs|recorder|viewer|operator|"
+          "launcher>.json5", flush=True)
+    return 0

@@ -1,27 +1,33 @@
-"""Zenoh sessions, configured the same way for every process (STYLE 10).
+"""Zenoh sessions, configured the same way for every process.
 
 Every process takes the same transport flags, added by `add_transport_args`: `--connect`,
 `--listen`, `--zenoh-config`. Sessions never listen on every interface and never scout by
 multicast (two unrelated test runs found each other that way): listen endpoints are explicit.
 
 Topology: one Zenoh router is the hub (the `mosquito run` launcher hosts it on loopback, or
-`mosquito router` runs one for several machines); every other process is a client that connects
-to it. Peers behind a router exchange nothing and peers that listen gossip into a full mesh that
-bypasses access control, so clients it is (see docs/architecture.md).
+`mosquito router`, `serve_router` here, runs one for several machines); every other process is
+a client that connects to it. Peers behind a router exchange nothing and peers that listen
+gossip into a full mesh that bypasses access control, so clients it is (see
+docs/architecture.md).
 
 Secure profile (`agent.security`): a process's credentials are a JSON Zenoh config fragment
 (its usrpwd user and password, the CA for `tls/` endpoints; the router's holds the access
 rules and the password dictionary). Give it as `--zenoh-config FILE`, or name it in the
 environment as `MOSQUITO_ZENOH_CREDENTIALS=FILE`, which is applied on top of any
 `--zenoh-config` file (the launcher does this for each child).
+
+The live Foxglove viewer has a known Zenoh id (`viewer_zid`) so that a router can carry the
+`viewer_qos` rule: a frozen viewer loses samples instead of stalling the swarm.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import socket
+from collections.abc import Sequence
 from pathlib import Path
 
 import zenoh
@@ -30,6 +36,10 @@ from agent.errors import TransportError
 
 DEFAULT_ROUTER_PORT = 7447
 CREDENTIALS_ENV = "MOSQUITO_ZENOH_CREDENTIALS"
+VIEWER_PORT = 8765
+"""the live Foxglove viewer's default WebSocket port"""
+VIEWER_HOST = "127.0.0.1"
+"""the address the live Foxglove viewer serves on by default"""
 
 
 def add_transport_args(parser: argparse.ArgumentParser) -> None:
@@ -133,3 +143,45 @@ def session_from_args(args: argparse.Namespace, mode: str = "client",
             f"--connect tcp/127.0.0.1:{DEFAULT_ROUTER_PORT} (`mosquito router` runs one)"
         )
     return open_session(make_config(mode, args.connect, args.listen, args.zenoh_config, extra))
+
+
+# ---- the live viewer's session: a known Zenoh id, and the router's QoS rule for it -----------
+
+
+def viewer_zid(swarm: str, port: int = VIEWER_PORT) -> str:
+    """The Zenoh id the viewer of `swarm` serving on `port` uses (32 hex digits)."""
+    digest = hashlib.sha256(f"mosquito-viewer/{swarm}/{port}".encode()).hexdigest()
+    return "f" + digest[:31]  # Zenoh refuses an id with a leading 0 digit
+
+
+def viewer_qos(zids: Sequence[str]) -> dict[str, object]:
+    """Router config (a `make_config(extra=...)` entry) that sends the viewers every sample with
+    congestion control DROP, whatever the publisher asked for.
+
+    The world and the agents publish with BLOCK. A viewer process that is frozen (SIGSTOP, a
+    debugger, Ctrl-Z) stops reading its link; with BLOCK the router would wait for that link and
+    stall the whole swarm (measured: agents declared lost). With this rule on the router,
+    only the viewer loses samples."""
+    return {"qos/network": [{
+        "id": "mosquito-viewers-drop", "zids": list(zids), "messages": ["put", "delete"],
+        "flows": ["egress"], "overwrite": {"congestion_control": "drop"}}]}
+
+
+def serve_router(args: argparse.Namespace) -> int:
+    """The handler of `mosquito router`: a router-mode session until Ctrl-C or SIGTERM."""
+    import signal
+    import threading
+
+    listen = args.listen or [f"tcp/127.0.0.1:{args.port or DEFAULT_ROUTER_PORT}"]
+    session = open_session(make_config("router", args.connect, listen, args.zenoh_config))
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    print(f"mosquito router: listening on {', '.join(listen)}; Ctrl-C to stop", flush=True)
+    try:
+        while not done.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        session.close()
+    return 0

@@ -39,10 +39,10 @@ import numpy as np
 from agent.config import Formation, Scenario
 from agent.control import LawParams, guardian_accel, law_params
 from agent.controller import Bodies, MemoryState, decide
+from agent.messages import INTRUDER_ID
 from agent.perception import Kind, Phase, update_identity
 from simulator.dynamics import VehicleState, initial_state, step
 from simulator.initial import (
-    INTRUDER_ID,
     center_saturation,
     draw_guardians,
     draw_intruder,

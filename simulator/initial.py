@@ -32,9 +32,6 @@ import numpy as np
 
 from agent.config import Aim, Formation, Scenario, Spin
 
-#: body id of the intruder (guardians are 0..N-1)
-INTRUDER_ID = 1000
-
 #: samples per pericentre-to-pericentre period in `orbit_table` (phase resolution)
 ORBIT_SAMPLES = 2000
 

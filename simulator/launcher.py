@@ -10,7 +10,8 @@ Order (each step waits on a liveliness token, never on a sleep):
    join an external router; the endpoint is printed so `mosquito param` can reach the swarm;
 3. start the world (`python -m simulator`) and wait for `alive/world/0`;
 4. with `--record PATH`: start `python -m logs.recorder --swarm S --out PATH --connect EP
-   --metadata-json FILE` and wait for `alive/recorder/0`;
+   --metadata-json FILE` and wait for `alive/recorder/0`; the file holds what only the launcher
+   knows (scenario, seed, mode, faults, ...), the recorder adds the rest of the run metadata;
 5. start agents 0..N-1 (`python -m agent`) and wait for every `alive/agent/<i>`; the world
    starts ticking once it has seen them all;
 6. wait for the world's `run_end` event (or its exit); an agent that dies is the world's
@@ -19,8 +20,9 @@ Order (each step waits on a liveliness token, never on a sleep):
    each gets SIGINT, a grace period, then SIGKILL of its process group. Ctrl-C and SIGTERM at any
    point run the same teardown.
 
-Every child runs in its own session (process group) with its stdout/stderr in a log directory
-(`--logs DIR`, else a temporary one that is removed after a clean run).
+Every child runs in its own session (process group, `simulator.supervise`) with its
+stdout/stderr in a log directory (`--logs DIR`, else a temporary one that is removed after a
+clean run).
 
 `--secure`: fresh per-process credentials and the router's access-control rules
 (`agent.security.write_profile`, in the log directory) before anything starts; the hosted router
@@ -35,11 +37,10 @@ ring channels it drains.
 
 from __future__ import annotations
 
-import importlib.util
+import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -49,16 +50,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from agent import __version__, wire
-from agent.config import Scenario, load_scenario
+from agent.config import Scenario, load_scenario, scenario_toml
 from agent.errors import RunError
+from agent.keys import Keys
+from agent.messages import DropCounter
+from simulator.supervise import GRACE_S, Child, Tokens, kill_group, stop_all
 
 #: the counters of each agent's final status repeated per agent in the summary
 PER_AGENT = ("ticks", "published", "dropped", "out_of_range_samples", "cells_fetched",
              "resubscribes", "hidden_identities")
-
-GRACE_S = 5.0
-"""how long a child may take to exit after SIGINT before its group is killed [s]"""
 
 
 @dataclass
@@ -80,7 +80,7 @@ class RunOptions:
     start_timeout_s: float | None = None
     """how long to wait for every token (default: 30 s + 1.5 s per agent)"""
     foxglove: int | None = None
-    """serve the run live to Foxglove on this WebSocket port (logs.foxglove_live), or None"""
+    """serve the run live to Foxglove on this WebSocket port (simulator.viewer), or None"""
     secure: bool = False
     """authenticated sessions and access control (agent.security)"""
     credentials: Path | None = None
@@ -104,113 +104,6 @@ def resolve_scenario(opts: RunOptions) -> Scenario:
     return load_scenario(opts.scenario, overrides)
 
 
-def scenario_toml(scenario: Scenario) -> str:
-    """TOML text that `load_scenario` reads back as the same scenario (children get this)."""
-    data = scenario.to_dict()
-
-    def value(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, int | float):
-            return repr(v)
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, list | tuple):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        raise RunError(f"cannot write {v!r} to TOML")  # pragma: no cover
-
-    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for section, table in data.items():
-        if isinstance(table, dict):
-            lines.append(f"\n[{section}]")
-            lines += [f"{k} = {value(v)}" for k, v in table.items()]
-    return "\n".join(lines) + "\n"
-
-
-def _git_revision() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=5, cwd=Path(__file__).resolve().parent)
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-class Child:
-    """One supervised process in its own process group, output to files."""
-
-    def __init__(self, name: str, args: list[str], log_dir: Path,
-                 env: dict[str, str] | None = None):
-        self.name = name
-        self.out_path = log_dir / f"{name}.out"
-        self.err_path = log_dir / f"{name}.err"
-        env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
-        with open(self.out_path, "wb") as out, open(self.err_path, "wb") as err:
-            self.proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=err,
-                                         stdin=subprocess.DEVNULL, start_new_session=True,
-                                         env=env)
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self, grace: float = GRACE_S) -> int | None:
-        """SIGINT, wait up to `grace`, then SIGKILL the whole group; the exit code."""
-        return stop_all([self], grace)[0]
-
-    def json_lines(self) -> list[dict]:
-        """The JSON objects the child printed on stdout, one per line."""
-        out = []
-        try:
-            text = self.out_path.read_text(errors="replace")
-        except OSError:
-            return out
-        for line in text.splitlines():
-            line = line.strip()
-            if line.startswith("{"):
-                try:
-                    out.append(json.loads(line))
-                except json.JSONDecodeError:
-                    pass
-        return out
-
-    def stderr_tail(self, lines: int = 8) -> str:
-        try:
-            return "\n".join(self.err_path.read_text(errors="replace").splitlines()[-lines:])
-        except OSError:
-            return ""
-
-
-def stop_all(children: list[Child], grace: float = GRACE_S) -> list[int | None]:
-    """SIGINT every child at once, wait up to `grace` for all, then SIGKILL each group."""
-    for child in children:
-        if child.alive():
-            _killpg(child.pid, signal.SIGINT)
-    deadline = time.monotonic() + grace
-    codes = []
-    for child in children:
-        try:
-            child.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            pass
-        _killpg(child.pid, signal.SIGKILL)  # the group: grandchildren too
-        try:
-            codes.append(child.proc.wait(timeout=5))
-        except subprocess.TimeoutExpired:  # pragma: no cover
-            codes.append(None)
-    return codes
-
-
-def _killpg(pid: int, sig: int) -> None:
-    try:
-        os.killpg(pid, sig)
-    except (ProcessLookupError, PermissionError):
-        pass
-
-
 class Launcher:
     """The supervisor of one run (see the module docstring)."""
 
@@ -219,10 +112,6 @@ class Launcher:
         self.log = log
         self.scenario = resolve_scenario(opts)  # before anything starts
         self.n = self.scenario.swarm.n
-        if opts.record is not None and importlib.util.find_spec("logs.recorder") is None:
-            raise RunError(
-                "--record needs the recorder (logs/recorder.py), which this tree does not have "
-                "yet; run without --record")
         if opts.record is not None and Path(opts.record).exists():
             raise RunError(f"--record {opts.record} exists; give a new file name")
         self.faults = None
@@ -247,10 +136,10 @@ class Launcher:
         self.secure = opts.secure or self.profile is not None
         self.swarm = (self.profile.swarm if self.profile is not None and opts.swarm is None
                       else opts.swarm) or f"run-{os.getpid()}-{uuid.uuid4().hex[:6]}"
-        self.keys = wire.Keys(self.swarm)
+        self.keys = Keys(self.swarm)
         self.children: dict[str, Child] = {}
         self.agents: list[Child] = []
-        self.tokens: set[str] = set()
+        self.tokens: Tokens | None = None
         self.statuses: dict[int, dict] = {}
         self.run_end: dict | None = None
         self.lost_seen: list[int] = []
@@ -272,7 +161,7 @@ class Launcher:
             self.endpoints = [f"tcp/127.0.0.1:{port}"]
             extra = None
             if o.foxglove is not None:  # a frozen viewer must not back-pressure the swarm
-                from logs.foxglove_live import viewer_qos, viewer_zid
+                from agent.transport import viewer_qos, viewer_zid
 
                 extra = viewer_qos([viewer_zid(self.swarm, o.foxglove)])
             conf = make_config("router", [], self.endpoints + list(o.listen), o.zenoh_config,
@@ -281,22 +170,14 @@ class Launcher:
         import zenoh
 
         ring = zenoh.handlers.RingChannel
-        live = self.session.liveliness()
-        self._alive = live.declare_subscriber(self.keys.alive_all(), ring(4096), history=True)
+        self.tokens = Tokens(self.session, self.keys, 4096)
         self._events = self.session.declare_subscriber(self.keys.event_all(), ring(4096))
         self._status = self.session.declare_subscriber(self.keys.status_all(), ring(8192))
 
     def _drain(self) -> None:
-        import zenoh
-
-        while (s := self._alive.try_recv()) is not None:
-            key = str(s.key_expr)
-            if s.kind == zenoh.SampleKind.PUT:
-                self.tokens.add(key)
-            else:
-                self.tokens.discard(key)
+        self.tokens.drain()
         while (s := self._events.try_recv()) is not None:
-            ev = wire.DropCounter().decode_or_count("event", s.payload.to_bytes())
+            ev = DropCounter().decode_or_count("event", s.payload.to_bytes())
             if ev is None:
                 continue
             if ev.kind == "run_end":
@@ -306,26 +187,13 @@ class Launcher:
                 print(f"mosquito run: t = {ev.t:.2f} s: agent {ev.data.get('guardian')} lost "
                       f"({ev.data.get('reason')}), failsafe applied", file=self.log)
         while (s := self._status.try_recv()) is not None:
-            st = wire.DropCounter().decode_or_count("status", s.payload.to_bytes())
+            st = DropCounter().decode_or_count("status", s.payload.to_bytes())
             if st is not None:
                 self.statuses[st.id] = st.counters
 
     def _wait_tokens(self, keys: list[str], what: str, timeout: float,
                      watch: list[Child]) -> None:
-        deadline = time.monotonic() + timeout
-        while True:
-            self._drain()
-            if all(k in self.tokens for k in keys):
-                return
-            for child in watch:
-                if not child.alive():
-                    raise RunError(f"{child.name} exited (code {child.proc.returncode}) before "
-                                   f"it was ready:\n{child.stderr_tail()}")
-            if time.monotonic() > deadline:
-                missing = [k for k in keys if k not in self.tokens]
-                raise RunError(f"timed out after {timeout:.0f} s waiting for {what} "
-                               f"({len(missing)} not ready, e.g. {missing[0]})")
-            time.sleep(0.02)  # polling our own ring channels, not waiting for readiness
+        self.tokens.wait(keys, what, timeout, watch, poll=self._drain)
 
     # ---- the run ------------------------------------------------------------------------------
     def _start(self, name: str, args: list[str], user: str | None = None) -> Child:
@@ -388,7 +256,7 @@ class Launcher:
             self._wait_tokens([self.keys.alive("recorder", 0)], "the recorder", timeout,
                               [world, rec])
         if o.foxglove is not None:
-            from logs.foxglove_live import viewer_command
+            from simulator.viewer import viewer_command
 
             viewer = self._start("viewer", viewer_command(self.swarm, self.endpoints,
                                                           o.foxglove, scenario=s)[1:])
@@ -489,7 +357,7 @@ class Launcher:
                 rec.stop(grace=GRACE_S * 2)
         except KeyboardInterrupt:  # a second Ctrl-C: no more grace
             for child in self.children.values():
-                _killpg(child.pid, signal.SIGKILL)
+                kill_group(child.pid, signal.SIGKILL)
             raise
         finally:
             for child in self.children.values():
@@ -504,12 +372,12 @@ class Launcher:
         return counters
 
     def metadata(self) -> dict[str, Any]:
+        """What the recorder cannot know of this run; it adds swarm, package version, git
+        revision, host and start time itself (`logs.layout.run_metadata`)."""
         return {"scenario": self.scenario.to_dict(), "seed": self.scenario.seed,
-                "swarm": self.swarm, "agents": self.n,
-                "mode": "realtime" if self.opts.realtime else "lockstep",
-                "package_version": __version__, "git_revision": _git_revision(),
-                "host": socket.gethostname(), "endpoint": self.endpoints[0],
-                "command": sys.argv, "started_unix_s": time.time(), "secure": self.secure,
+                "agents": self.n, "mode": "realtime" if self.opts.realtime else "lockstep",
+                "endpoint": self.endpoints[0], "command": sys.argv,
+                "started_unix_s": time.time(), "secure": self.secure,
                 "faults": self.faults.describe() if self.faults else []}
 
     def close(self) -> None:
@@ -571,6 +439,27 @@ def format_summary(s: dict[str, Any]) -> str:
     if s.get("interrupted"):
         lines.append("interrupted")
     return "\n".join(lines)
+
+
+def _interrupt(*_args) -> None:
+    raise KeyboardInterrupt  # SIGTERM tears down like Ctrl-C
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """The handler of `mosquito run`: run, print the summary (text or `--json`)."""
+    signal.signal(signal.SIGTERM, _interrupt)
+    opts = RunOptions(scenario=args.scenario, agents=args.agents, seed=args.seed,
+                      duration=args.duration, realtime=args.realtime, record=args.record,
+                      swarm=args.swarm, port=args.port, connect=args.connect,
+                      listen=args.listen, zenoh_config=args.zenoh_config, logs=args.logs,
+                      foxglove=args.foxglove, secure=args.secure, credentials=args.credentials,
+                      faults=args.faults)
+    summary = run(opts)
+    if args.json:
+        print(json.dumps(summary), flush=True)
+    else:
+        print(format_summary(summary), flush=True)
+    return 130 if summary.get("interrupted") else 0
 
 
 def main(argv: list[str] | None = None) -> int:

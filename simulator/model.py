@@ -29,11 +29,12 @@ from typing import Any
 
 import numpy as np
 
+from agent.cells import cells_of
 from agent.config import Scenario
+from agent.messages import INTRUDER_ID, PoseCell
 from agent.perception import Kind
-from agent.wire import PoseCell, cells_of
 from simulator.dynamics import VehicleState, initial_state, step
-from simulator.initial import INTRUDER_ID, initial_guardians, intruder_line
+from simulator.initial import initial_guardians, intruder_line
 from simulator.outcome import CaptureTracker
 
 

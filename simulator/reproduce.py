@@ -26,7 +26,7 @@ from agent.config import Scenario, load_scenario, with_overrides
 from simulator.batch import reach
 from simulator.initial import center_saturation
 from simulator.stats import clopper_pearson
-from simulator.sweep import CellResult, apply_overrides, run_cells
+from simulator.sweep import CellResult, run_cells
 
 ARRIVAL_WIDTH_S = 0.5
 #: capture_hold_s of the Fig. 5 / Fig. 6 cells: every hold from 2 s to 10 s gave the very same
@@ -134,7 +134,7 @@ def fig5(gamma: float, *, grid: int = 20, trials: int = 1000, seed: int = 0,
         "ci95_high": hi_t, "p_encounter": enc_t,
         "infeasible": "r_min > v_max^2 / u_max (no orbit of eq. 9 has that shape; grey in Fig. 5)",
         "best": best,
-        "best_scenario": apply_overrides(base, cells[keys.index((bi, bj))]).to_dict(),
+        "best_scenario": with_overrides(base, cells[keys.index((bi, bj))]).to_dict(),
         "capture_hold_s": hold_s,
         "plateau": {"cells": plateau, "omega_range": [min(pl_omega), max(pl_omega)],
                     "note": "cells whose 95 % interval reaches the best cell's lower bound"},

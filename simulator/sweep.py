@@ -10,14 +10,13 @@ cluster.
 
 Work is cut into tasks of about `TASK_TRIALS` trials (a big cell is split across tasks, small
 cells with the same physics share one batch) and run in a `ProcessPoolExecutor` (all cores by
-default), in-process for one worker, or with ``dask=ADDRESS`` on a `distributed.Client`. A tqdm
-progress bar on stderr counts trials.
+default), in-process for one worker, or with ``dask=ADDRESS`` on a `distributed.Client` (the
+`[dask]` extra). A tqdm progress bar on stderr (the `[plot]` extra) counts trials.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import enum
 import os
 import sys
 from collections.abc import Iterable, Mapping, Sequence
@@ -27,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.config import Scenario, validate, with_overrides
+from agent.config import Scenario, with_overrides
 from simulator.batch import Draws, Outcome, Trials, draw, place, simulate, trial_seeds
 from simulator.stats import clopper_pearson
 
@@ -73,46 +72,9 @@ def physics_key(sc: Scenario) -> Scenario:
                                intruder=type(sc.intruder)(v_t=1.0))
 
 
-def _like(current: Any, hint: str, value: Any) -> Any:
-    if value is None:
-        return None
-    if isinstance(current, enum.Enum):
-        return type(current)(value)
-    if isinstance(current, tuple) or isinstance(value, list):
-        return tuple(float(x) for x in value)
-    if "float" in hint and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    return value
-
-
-def apply_overrides(base: Scenario, overrides: Mapping[str, Any]) -> Scenario:
-    """`agent.config.with_overrides` through `dataclasses.replace`, validated by
-    `agent.config.validate`: the same scenario, about 50 times faster (sweeps build thousands).
-    Anything unusual (an unknown key, a value of the wrong kind) takes the slow path, which
-    raises the proper ConfigError."""
-    sections: dict[str, dict[str, Any]] = {}
-    for key, value in overrides.items():
-        section, _, name = key.partition(".")
-        sections.setdefault(section, {})[name] = value
-    try:
-        changes = {}
-        for section, values in sections.items():
-            part = getattr(base, section)
-            hints = {f.name: str(f.type) for f in dataclasses.fields(part)}
-            if not dataclasses.is_dataclass(part) or set(values) - set(hints):
-                raise KeyError(section)
-            changes[section] = dataclasses.replace(part, **{
-                k: _like(getattr(part, k), hints[k], v) for k, v in values.items()})
-        sc = dataclasses.replace(base, **changes)
-    except (AttributeError, KeyError, TypeError, ValueError):
-        return with_overrides(base, overrides)
-    validate(sc)
-    return sc
-
-
 def cell_scenarios(base: Scenario, cells: Sequence[Mapping[str, Any]]) -> list[Scenario]:
     """Each cell's validated scenario (ConfigError names the cell's bad value)."""
-    return [apply_overrides(base, ov) for ov in cells]
+    return [with_overrides(base, ov) for ov in cells]
 
 
 def _per_cell(trials: int | Sequence[int], cells: int) -> list[int]:
@@ -191,8 +153,9 @@ def run_task(task: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 
 def _progress(total: int, desc: str, enabled: bool | None):
-    from tqdm import tqdm
+    from agent.extras import require
 
+    tqdm = require("tqdm", "plot").tqdm
     enabled = sys.stderr.isatty() if enabled is None else enabled
     return tqdm(total=total, desc=desc, unit="trial", file=sys.stderr, disable=not enabled,
                 dynamic_ncols=True, smoothing=0.1)
@@ -203,8 +166,10 @@ def _execute(tasks: list[dict[str, Any]], workers: int | None, dask: str | None,
     """Yield each task's result as it completes."""
     size = {id(t): sum(u["count"] for u in t["units"]) for t in tasks}
     if dask:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
+        from agent.extras import require
+
+        distributed = require("distributed", "dask")
+        Client, dask_completed = distributed.Client, distributed.as_completed
 
         with Client(dask, timeout="10s") as client:
             futures = client.map(run_task, tasks, pure=False)

@@ -13,12 +13,10 @@ import numpy as np
 
 
 def _plt():
-    import matplotlib
+    from agent.extras import require
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    require("matplotlib", "plot").use("Agg")
+    return require("matplotlib.pyplot", "plot")
 
 
 def _grid(table: list[list[float | None]]) -> np.ndarray:
@@ -152,7 +150,5 @@ def _save(fig, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    _plt().close(fig)
     return path

@@ -39,9 +39,11 @@ from typing import Any, TextIO
 
 import zenoh
 
-from agent import wire
 from agent.config import Scenario
+from agent.errors import WireError
 from agent.faults import FaultPlan, freeze_cells, held_poses
+from agent.keys import Keys
+from agent.messages import Command, DropCounter, Event, encode
 from agent.perception import Phase
 from agent.pose_server import PoseServer
 from simulator.model import TruthEvent, WorldModel
@@ -52,7 +54,7 @@ BLOCK = zenoh.CongestionControl.BLOCK
 class World:
     """One simulated swarm's world on one Zenoh session."""
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys, scenario: Scenario, seed: int,
+    def __init__(self, session: zenoh.Session, keys: Keys, scenario: Scenario, seed: int,
                  *, realtime: bool = False, log: TextIO = sys.stderr,
                  faults: FaultPlan | None = None):
         self.session, self.keys, self.scenario = session, keys, scenario
@@ -60,7 +62,7 @@ class World:
         self.model = WorldModel(scenario, seed)
         self.n = scenario.swarm.n
         self.timeout = scenario.timing.agent_timeout_s
-        self.drops = wire.DropCounter()
+        self.drops = DropCounter()
         self.c: Counter[str] = Counter()
         self.published: Counter[str] = Counter()
         self.cond = threading.Condition()
@@ -78,8 +80,8 @@ class World:
         self._held: dict[int, tuple] = {}
         """frozen body -> (pos, vel) it keeps showing"""
         self.waiting_tick = -1
-        self.cmds: dict[int, wire.Command] = {}
-        self.latest: dict[int, tuple[wire.Command, float]] = {}
+        self.cmds: dict[int, Command] = {}
+        self.latest: dict[int, tuple[Command, float]] = {}
         self.stopping = False
         self.t_start = time.monotonic()
         self._event_pubs: dict[str, zenoh.Publisher] = {}
@@ -117,7 +119,7 @@ class World:
         try:
             _, (_, ident) = self.keys.parse(str(sample.key_expr))
             gid = int(ident)
-        except (wire.WireError, ValueError):
+        except (WireError, ValueError):
             return
         with self.cond:
             if sample.kind == zenoh.SampleKind.PUT:
@@ -145,7 +147,7 @@ class World:
             pub = self.session.declare_publisher(self.keys.event(ev.kind),
                                                  congestion_control=BLOCK)
             self._event_pubs[ev.kind] = pub
-        pub.put(wire.encode(wire.Event(kind=ev.kind, tick=ev.tick, t=ev.t, src="world",
+        pub.put(encode(Event(kind=ev.kind, tick=ev.tick, t=ev.t, src="world",
                                        data=ev.data)))
         self.published["event"] += 1
         if ev.kind in ("capture", "agent_lost", "agent_rejoined"):
@@ -217,7 +219,7 @@ class World:
             self._held.update(held_poses(cells, new))
         return freeze_cells(cells, self._held, self.scenario.cell_size)
 
-    def _collect_lockstep(self) -> tuple[dict[int, wire.Command], list[TruthEvent]]:
+    def _collect_lockstep(self) -> tuple[dict[int, Command], list[TruthEvent]]:
         """Wait until every live guardian answered the current tick (or was declared lost)."""
         events: list[TruthEvent] = []
         deadline = time.monotonic() + self.timeout
@@ -238,7 +240,7 @@ class World:
             cmds = {i: c for i, c in self.cmds.items() if i in self.live}
         return cmds, events
 
-    def _collect_realtime(self, until: float) -> tuple[dict[int, wire.Command], list[TruthEvent]]:
+    def _collect_realtime(self, until: float) -> tuple[dict[int, Command], list[TruthEvent]]:
         """Sleep to the next tick's wall-clock time; the latest command of each live guardian."""
         events: list[TruthEvent] = []
         with self.cond:
@@ -350,7 +352,7 @@ def main(args) -> int:
         from agent.faults import load_faults
 
         faults = load_faults(args.faults, scenario)
-    keys = wire.Keys(args.swarm)
+    keys = Keys(args.swarm)
     session = session_from_args(args)
     world = None
     summary: dict[str, Any] = {}

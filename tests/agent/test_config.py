@@ -15,6 +15,8 @@ from agent.config import (
     load_scenario,
     preset_names,
     scenario_from_dict,
+    scenario_toml,
+    toml_text,
     with_overrides,
 )
 from agent.errors import ConfigError
@@ -196,3 +198,37 @@ def test_overrides_are_validated():
     with pytest.raises(ConfigError, match=r"perception\.rho_p = 1\.2"):
         with_overrides(s, {"perception.rho_p": 1.2})
     assert with_overrides(s, {"gains.r_max": "inf"}).gains.r_max == math.inf
+
+
+def test_overrides_check_values_as_the_loader_does():
+    s = load_scenario("fig5")
+    assert with_overrides(s, {"swarm.n": 4, "seed": 3}) == load_scenario("fig5", {
+        "swarm.n": 4, "seed": 3})
+    assert with_overrides(s, {"intruder.arrival_window_s": [1, 3]}).intruder.arrival_window_s \
+        == (1.0, 3.0)
+    for bad, words in (({"swarm.n": 2.0}, "swarm.n = 2.0 must be an integer"),
+                       ({"swarm.n": True}, "swarm.n = True must be an integer"),
+                       ({"gains.b": "x"}, "gains.b = 'x' must be a number"),
+                       ({"swarm.bogus": 1}, "unknown key(s) swarm.bogus")):
+        with pytest.raises(ConfigError) as exc:
+            with_overrides(s, bad)
+        assert words in str(exc.value)
+
+
+@pytest.mark.parametrize("name", preset_names())
+def test_scenario_toml_reads_back_as_the_same_scenario(name, tmp_path):
+    s = load_scenario(name)
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_toml(s))
+    assert load_scenario(path) == s  # the text names the scenario, so not after the file
+
+
+def test_toml_text_writes_tables_and_lists_of_tables():
+    data = {"scenario": "a b.toml", "mocap": {"port": 1511, "rate": 2.5, "nested": {"q": [1, 2]}},
+            "sticks": {"r_max": math.inf, "reverse": [True, False]},
+            "vehicle": [{"id": 0, "name": "hil-0"}, {"id": 1, "name": 'q"\u00e9'}],
+            "odd key": {"k.k": 1}}
+    assert tomllib.loads(toml_text(data)) == data
+    with pytest.raises(ConfigError, match="cannot write"):
+        toml_text({"x": object()})
+

@@ -16,8 +16,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from agent import security, wire
+from agent import security
 from agent.errors import TransportError
+from agent.keys import Keys
 from agent.transport import free_tcp_port, make_config, open_session
 from tests.support import wait_for
 
@@ -29,7 +30,7 @@ class Bus:
 
     def __init__(self, tmp: Path, swarm: str, secure: bool = True, scheme: str = "tcp",
                  tls: security.Tls | None = None):
-        self.keys = wire.Keys(swarm)
+        self.keys = Keys(swarm)
         self.profile = security.write_profile(tmp / "profile", swarm, N, tls)
         self.ep = f"{scheme}/127.0.0.1:{free_tcp_port()}"
         self.router = open_session(make_config(

@@ -8,9 +8,9 @@ import math
 
 import pytest
 
-from agent.config import load_scenario, with_overrides
+from agent.config import load_scenario, scenario_toml, with_overrides
 from simulator import batch
-from simulator.launcher import RunOptions, run, scenario_toml
+from simulator.launcher import RunOptions, run
 from tests.support import unique_swarm
 
 #: seeds of the scenario below chosen to cover escapes and captures by different guardians

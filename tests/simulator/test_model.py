@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
+from agent.cells import cell_of, cells_for_disk
 from agent.config import load_scenario, with_overrides
 from agent.control import law_params
 from agent.controller import Bodies, MemoryState, decide
+from agent.messages import INTRUDER_ID
 from agent.perception import Kind, Phase
-from agent.wire import cell_of, cells_for_disk
-from simulator.initial import INTRUDER_ID
 from simulator.model import WorldModel
 
 

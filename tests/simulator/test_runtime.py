@@ -20,12 +20,13 @@ import numpy as np
 import pytest
 import zenoh
 
-from agent import wire
+from agent.cells import cell_of, neighbourhood
 from agent.config import load_scenario
-from agent.errors import ConfigError
+from agent.errors import ConfigError, WireError
+from agent.keys import Keys
+from agent.messages import INTRUDER_ID, PoseCell, Status, decode
 from agent.perception import update_identity
 from agent.transport import make_config, open_session
-from simulator.initial import INTRUDER_ID
 from simulator.launcher import RunOptions, run
 from tests.support import ROOT, endpoint, pid_alive, wait_for
 
@@ -35,13 +36,13 @@ class Observer:
 
     def __init__(self, swarm: str):
         self.ep = endpoint()
-        self.keys = wire.Keys(swarm)
+        self.keys = Keys(swarm)
         self.router = open_session(make_config("router", listen=[self.ep]))
         self.s = open_session(make_config("client", connect=[self.ep]))
         self.lock = threading.Lock()
         self.cmds: dict[tuple[int, int], bytes] = {}
-        self.cells: dict[int, list[wire.PoseCell]] = defaultdict(list)
-        self.status: dict[int, wire.Status] = {}
+        self.cells: dict[int, list[PoseCell]] = defaultdict(list)
+        self.status: dict[int, Status] = {}
         self.ticks = 0
         cb = zenoh.handlers.Callback
         self.subs = [
@@ -53,31 +54,31 @@ class Observer:
 
     def _cmd(self, smp) -> None:
         payload = smp.payload.to_bytes()
-        c = wire.decode("cmd", payload)
+        c = decode("cmd", payload)
         with self.lock:
             self.cmds[(c.id, c.tick)] = payload
 
     def _pose(self, smp) -> None:
         try:
-            c = wire.decode("pose", smp.payload.to_bytes())
-        except wire.WireError:
+            c = decode("pose", smp.payload.to_bytes())
+        except WireError:
             return
         with self.lock:
             self.cells[c.tick].append(c)
 
     def _status(self, smp) -> None:
-        st = wire.decode("status", smp.payload.to_bytes())
+        st = decode("status", smp.payload.to_bytes())
         with self.lock:
             self.status[st.id] = st
 
     def _clock(self, smp) -> None:
-        self.ticks = wire.decode("clock", smp.payload.to_bytes()).tick + 1
+        self.ticks = decode("clock", smp.payload.to_bytes()).tick + 1
 
     def commands(self) -> dict[tuple[int, int], dict]:
         """(id, tick) -> the command's fields, without the wall-clock stamp."""
         out = {}
         for key, payload in self.cmds.items():
-            d = dict(wire.decode("cmd", payload).__dict__)
+            d = dict(decode("cmd", payload).__dict__)
             d.pop("stamp")
             out[key] = d
         return out
@@ -136,7 +137,7 @@ def test_perception_in_the_transport_and_a2_through_the_stack(observer):
             assert set(c["known_in"]) == known, (g, k)  # memory = (A2) on the true distances
             pos = observer.positions(k)
             own = pos[g]
-            block = wire.neighbourhood(wire.cell_of(observer.positions(k - 1)[g] if k else own,
+            block = neighbourhood(cell_of(observer.positions(k - 1)[g] if k else own,
                                                     sc.cell_size))
             assert {(x, y) for x, y, _ in c["inputs"]} <= block  # only its cells
             assert all(t == k for _, _, t in c["inputs"])
@@ -242,12 +243,12 @@ def test_kill_9_of_one_agent_is_survived_and_garbage_is_counted(procs, swarm_nam
     p = _launch(procs, "--scenario", "fig5", "--agents", "4", "--seed", "3", "--duration",
                 "10", "--port", port, "--swarm", swarm_name)
     _wait_line(p.stderr, "agents up")
-    keys = wire.Keys(swarm_name)
+    keys = Keys(swarm_name)
     s = open_session(make_config("client", connect=[f"tcp/127.0.0.1:{port}"]))
     try:
         ticks = [0]
         sub = s.declare_subscriber(keys.clock(), zenoh.handlers.Callback(
-            lambda smp: ticks.__setitem__(0, wire.decode("clock", smp.payload.to_bytes()).tick),
+            lambda smp: ticks.__setitem__(0, decode("clock", smp.payload.to_bytes()).tick),
             indirect=False))
         wait_for(lambda: ticks[0] >= 50, 60, "the run to reach tick 50")
         victim = next(k for k in _children(p.pid)

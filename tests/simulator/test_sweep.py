@@ -132,11 +132,17 @@ def test_clopper_pearson_and_hoeffding():
 
 
 def test_fast_overrides_build_the_same_scenarios_as_the_config_module():
-    from agent.config import with_overrides
-    from simulator.sweep import apply_overrides
+    from agent.config import scenario_from_dict, with_overrides
+
+    def as_data(base, ov):  # the loader's way: overrides on the plain data, then load
+        data = base.to_dict()
+        for key, value in ov.items():
+            section, name = key.split(".")
+            data.setdefault(section, {})[name] = value
+        return scenario_from_dict(data)
 
     base = load_scenario("fig5")
     for ov in (reproduce.orbit_cell(base, 0.3, 1.2), reproduce.static_case(0.17, 1.4),
                reproduce.swarm_case(0.1, 1.43, None, [8, 12]),
                {"perception.rho_p": 0.3, "swarm.n": 4, "timing.duration_s": 8}):
-        assert apply_overrides(base, ov) == with_overrides(base, ov)
+        assert with_overrides(base, ov) == as_data(base, ov)

@@ -12,9 +12,10 @@ from __future__ import annotations
 import argparse
 import time
 
-from agent import wire
 from agent.errors import ConfigError, RunError
+from agent.keys import Keys
 from agent.live import LIVE_GAINS
+from agent.messages import DropCounter, Param, encode
 from agent.transport import DEFAULT_ROUTER_PORT
 
 
@@ -35,12 +36,13 @@ def parse_value(name: str, text: str) -> float | None:
 
 
 def send_param(args: argparse.Namespace) -> int:
+    """The handler of `mosquito param`: publish, wait for the agents' statuses, report."""
     import zenoh
 
     from agent.transport import make_config, open_session
 
     value = parse_value(args.name, args.value)
-    keys = wire.Keys(args.swarm)
+    keys = Keys(args.swarm)
     connect = args.connect or [f"tcp/127.0.0.1:{DEFAULT_ROUTER_PORT}"]
     session = open_session(make_config("client", connect, [], args.zenoh_config))
     try:
@@ -54,7 +56,7 @@ def send_param(args: argparse.Namespace) -> int:
         statuses = session.declare_subscriber(keys.status_all(),
                                               zenoh.handlers.RingChannel(4096))
         seq = time.time_ns()
-        session.put(keys.param(args.name), wire.encode(wire.Param(args.name, value, seq)))
+        session.put(keys.param(args.name), encode(Param(args.name, value, seq)))
         applied: set[int] = set()
         refused: set[int] = set()
         deadline = time.monotonic() + args.timeout
@@ -63,7 +65,7 @@ def send_param(args: argparse.Namespace) -> int:
             if sample is None:
                 time.sleep(0.01)  # polling our own channel
                 continue
-            st = wire.DropCounter().decode_or_count("status", sample.payload.to_bytes())
+            st = DropCounter().decode_or_count("status", sample.payload.to_bytes())
             if st is None:
                 continue
             if st.counters.get("param_seq", 0) >= seq:

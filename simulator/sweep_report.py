@@ -1,4 +1,4 @@
-"""`mosquito sweep fig5 | fig6 | testbed`: the paper's Monte Carlo results from the command line.
+"""The handler of `mosquito sweep fig5 | fig6 | testbed`: the paper's Monte Carlo results.
 
     mosquito sweep fig5 --gamma 0.9 [--grid 20] [--trials 1000] [--seed 0] [--workers W]
                         [--dask ADDRESS] [--json OUT] [--plot PNG]
@@ -6,8 +6,9 @@
     mosquito sweep testbed [--latency 0.17] [--trials 2000] ...
 
 The work is `simulator.reproduce` (what to sweep) and `simulator.sweep` (how: all local cores by
-default, one process with --workers 1, a Dask cluster with --dask); this module parses, prints a
-summary, and writes the JSON and PNG. Bad arguments raise `ConfigError` (one line, exit 2).
+default, one process with --workers 1, a Dask cluster with --dask); `run` checks the arguments,
+prints a summary, and writes the JSON and PNG. Bad arguments raise `ConfigError` (one line,
+exit 2). The options are registered in `simulator.commands`.
 """
 
 from __future__ import annotations
@@ -20,86 +21,6 @@ from pathlib import Path
 from typing import Any
 
 from agent.errors import ConfigError, RunError
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "sweep", help="Monte Carlo sweeps of the paper: Fig. 5, Fig. 6, the testbed (IV-C)",
-        description="Reproduce the paper's numerical results with the batch engine "
-        "(simulator/batch.py). Trial k of every cell uses seed + k, exactly as "
-        "`mosquito run --seed` would; the same seed gives the same numbers on any number of "
-        "workers.")
-    sub = p.add_subparsers(dest="figure", metavar="FIGURE")
-    sub.required = True
-    f5 = sub.add_parser("fig5", help="P_capture over the orbit (R_min, v_max), Fig. 5 c/d")
-    f5.add_argument("--gamma", type=float, required=True, help="Gamma of eq. (2), e.g. 0.5, 0.9")
-    f5.add_argument("--grid", type=int, default=20, help="K x K orbits (default 20)")
-    f5.add_argument("--v-hi", type=float, default=None,
-                    help="largest v_max [m/s] (default 2.5 sqrt(u_max rho_a))")
-    f5.add_argument("--r-hi", type=float, default=None,
-                    help="largest R_min [m] (default 1.25 rho_a)")
-    f5.add_argument("--hold", type=float, default=2.0,
-                    help="capture_hold_s of Definition 1 in every cell [s] (default 2)")
-    _common(f5, trials=1000, scenario="fig5")
-    f6 = sub.add_parser("fig6", help="optimal eps, omega and P_capture over (alpha, Gamma)")
-    f6.add_argument("--alphas", type=_floats, default=None, help="comma list (0.2,...,0.8)")
-    f6.add_argument("--gammas", type=_floats, default=None, help="comma list (0.3,...,1.1)")
-    f6.add_argument("--eps", type=_floats, default=None, help="comma list of energies eps")
-    f6.add_argument("--omegas", type=_floats, default=None, help="comma list of omega in [0,1]")
-    f6.add_argument("--hold", type=float, default=2.0,
-                    help="capture_hold_s of Definition 1 in every cell [s] (default 2)")
-    f6.add_argument("--vary", choices=("rho_p", "rho_a"), default="rho_p",
-                    help="what alpha changes: rho_p = alpha rho_a (default), or rho_a = rho_p / "
-                    "alpha with c rho_a / u_max kept")
-    _common(f6, trials=200, scenario="fig5")
-    tb = sub.add_parser("testbed", help="Section IV-C: static threshold vs latency, swarming P")
-    tb.add_argument("--latency", type=float, default=0.17, help="actuation latency [s]")
-    tb.add_argument("--latencies", type=_floats, default=None,
-                    help="latencies of the curves [s] (default 0, 0.02, ..., 0.30)")
-    tb.add_argument("--swarm-gamma", type=float, default=1.43, help="Gamma of the swarming case")
-    tb.add_argument("--h-des", type=_opt_float, default=None,
-                    help="h_des of eq. (16) for the swarming guardian; 'none' (default): no "
-                    "F_angular, a radial oscillation")
-    tb.add_argument("--b", type=float, default=None, help="pursuit damping b (default 5)")
-    tb.add_argument("--curve-trials", type=int, default=400, help="trials per curve point")
-    _common(tb, trials=2000, scenario="testbed")
-    p.set_defaults(handler=run)
-
-
-def _common(p: argparse.ArgumentParser, *, trials: int, scenario: str) -> None:
-    p.add_argument("--trials", type=int, default=trials, help=f"trials per cell ({trials})")
-    p.add_argument("--seed", type=int, default=0, help="trial k uses seed + k (default 0)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--dask", metavar="ADDRESS", default=None,
-                   help="run on this Dask scheduler (tcp://host:8786) instead of local cores")
-    p.add_argument("--scenario", default=scenario, help=f"base preset or TOML file ({scenario})")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scenario value, e.g. gains.b=5 (repeatable)")
-    p.add_argument("--json", dest="json_out", type=Path, default=None, metavar="OUT",
-                   help="write the result (with its full configuration and seed) here; '-' "
-                   "for stdout")
-    p.add_argument("--plot", type=Path, default=None, metavar="PNG", help="draw the figure")
-    bar = p.add_mutually_exclusive_group()
-    bar.add_argument("--progress", dest="progress", action="store_true", default=None,
-                     help="progress bar on stderr even when it is not a terminal")
-    bar.add_argument("--no-progress", dest="progress", action="store_false")
-
-
-def _floats(text: str) -> list[float]:
-    try:
-        return [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        msg = f"{text!r} is not a comma-separated list of numbers"
-        raise argparse.ArgumentTypeError(msg) from None
-
-
-def _opt_float(text: str) -> float | None:
-    if text.lower() in ("none", "null", "off"):
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number or 'none'") from None
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
@@ -156,6 +77,7 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The handler: check, sweep, write `--json` and `--plot`, print the summary."""
     _check(args)
     from agent.config import load_scenario
     from simulator import reproduce, sweep_plot

@@ -1,11 +1,13 @@
-"""`mosquito theory`: the capture conditions of Section III for one (alpha, Gamma), and Fig. 3.
+"""The handler of `mosquito theory`: the capture conditions of Section III for one
+(alpha, Gamma), and Fig. 3.
 
     mosquito theory --alpha 0.5 --gamma 0.9 [--json]
     mosquito theory --u-max 6 --rho-a 0.6 --rho-p 0.4 --v-t 2.9 [--c 4] [--json]
     mosquito theory --plot fig3.png [--alpha A --gamma G]
 
-The numbers come from `agent.theory` (eqs. 1, 2, 6, 7, 8); this module only parses, prints and
-draws. Bad arguments raise `ConfigError`, which the CLI turns into one line and exit code 2.
+The numbers come from `agent.theory` (eqs. 1, 2, 6, 7, 8); this module checks the arguments
+(registered in `agent.commands`), prints and draws (matplotlib, the `[plot]` extra). Bad
+arguments raise `ConfigError`, which the CLI turns into one line and exit code 2.
 """
 
 from __future__ import annotations
@@ -25,36 +27,6 @@ _MEANING = {
     "capture",
 }
 _PHYSICAL = ("u_max", "rho_a", "rho_p", "v_t")
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "theory",
-        help="capture conditions (Prop. 1, Cor. 1, Cor. 2) and region of Fig. 3",
-        description=(
-            "Classify a point of the (alpha, Gamma) plane of Fig. 3 and print the Gamma "
-            "boundaries at its alpha: Prop. 1 (eq. 1, Gamma = 1), Cor. 2 (eq. 8) and Cor. 1 "
-            "(eq. 7), and v0 / v_T of Prop. 2 (eq. 6). Give either --alpha and --gamma, or the "
-            "physical parameters --u-max --rho-a --rho-p --v-t (alpha and Gamma by eq. 2). "
-            "--plot draws Fig. 3."
-        ),
-    )
-    nd = p.add_argument_group("nondimensional form (eq. 2)")
-    nd.add_argument("--alpha", type=float, help="alpha = rho_p / rho_a, in (0, 1)")
-    nd.add_argument("--gamma", type=float, help="Gamma = 2 u_max (rho_a + rho_p) / v_T^2, > 0")
-    ph = p.add_argument_group("physical form")
-    ph.add_argument("--u-max", dest="u_max", type=float, help="acceleration bound (A3) [m/s^2]")
-    ph.add_argument("--rho-a", dest="rho_a", type=float, help="awareness range (A1) [m]")
-    ph.add_argument("--rho-p", dest="rho_p", type=float, help="identity range (A2) [m]")
-    ph.add_argument("--v-t", dest="v_t", type=float, help="intruder speed [m/s]")
-    ph.add_argument("--c", type=float, default=None,
-                    help="pursuit spring gain of eq. (5) [1/s^2]: also print the capture speed "
-                    "bound sqrt(c (rho_a^2 - rho_p^2)) that holds for this gain (docs/theory.md)")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    p.add_argument("--plot", metavar="PNG", type=Path,
-                   help="draw Fig. 3 (regions R1, R2, R3 over alpha, Gamma) to this file; "
-                   "marks the point if one is given")
-    p.set_defaults(handler=run)
 
 
 def _point(args: argparse.Namespace) -> tuple[float, float, dict | None] | None:
@@ -146,13 +118,13 @@ def _text(s: dict) -> str:
 
 def draw_fig3(path: Path, point: tuple[float, float] | None = None) -> Path:
     """Draw Fig. 3 of the paper (regions R1, R2, R3 over alpha in (0, 1), log Gamma) to `path`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
 
     from agent import theory
+    from agent.extras import require
+
+    require("matplotlib", "plot").use("Agg")
+    plt = require("matplotlib.pyplot", "plot")
 
     a = np.linspace(1e-3, 0.999, 600)
     g1, g2, g3 = (np.asarray(theory.thresholds(a)[k]) for k in ("prop1", "cor2", "cor1"))
@@ -190,6 +162,7 @@ def draw_fig3(path: Path, point: tuple[float, float] | None = None) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The handler: classify the point, print it (text or `--json`), draw `--plot`."""
     point = _point(args)
     if point is None and args.plot is None:
         raise ConfigError("give --alpha and --gamma, or --u-max --rho-a --rho-p --v-t, "
