@@ -1,10 +1,10 @@
-"""`mosquito analyze`: the numbers of a recorded run. Pure (numpy).
+"""`mosquito analyze`: the numbers of a recorded run (numpy).
 
 - outcome: capture (who, when) from the world's ground-truth events, and the run_end summary;
 - closest approach of the intruder to O and to each guardian, from the recorded poses [m];
 - time in pursuit per guardian, from the commanded phase (lambda of eq. 13) [s];
 - per-guardian radial and tangential speed (Fig. 8b): mean |v_r|, mean |v_t|, mean signed v_t
-  [m/s]; the full series with `--json` (or `logs.series.load_series` in Python);
+  [m/s]; the full series with `--json` (or `logs.run.Run` and `logs.series` in Python);
 - message rates per key [1/s] and per topic, over the recording's duration;
 - publish-to-receive latency percentiles per topic: log_time - publish_time [ms] (sender and
   recorder clocks: only meaningful on one host or with synchronized clocks);
@@ -14,15 +14,25 @@
 
 from __future__ import annotations
 
+import argparse
+import json
 from collections import Counter, defaultdict
 from typing import Any
 
 import numpy as np
 
-from agent import wire
+from agent.errors import WireError
+from agent.keys import Keys
+from agent.messages import Event
 from agent.perception import Phase
-from logs.reader import McapLog, recorder_summary
-from logs.series import RunSeries, load_series, pursuit_intervals
+from logs.console import emit, warn
+from logs.reader import McapLog, open_log, recorder_summary
+from logs.run import Run
+from logs.series import pursuit_intervals
+from logs.series import speeds as speed_split
+
+#: the wire topics the analysis decodes
+ANALYZED = ("pose", "cmd", "event", "status", "param")
 
 
 def _f(x) -> float | None:
@@ -35,7 +45,7 @@ def traffic(log: McapLog, sim_s: float | None = None) -> dict[str, Any]:
     second: a lockstep run's wall-clock pace is whatever the processes reached), latency
     percentiles per topic."""
     run = log.require_run()
-    keys = wire.Keys(run.swarm)
+    keys = Keys(run.swarm)
     dur = log.duration_s
     rates = {ch.topic: round(log.counts.get(cid, 0) / dur, 3) if dur else None
              for cid, ch in sorted(log.channels.items(), key=lambda kv: kv[1].topic)}
@@ -44,7 +54,7 @@ def traffic(log: McapLog, sim_s: float | None = None) -> dict[str, Any]:
     for m in log.messages():
         try:
             topic, _ = keys.parse(m.topic)
-        except wire.WireError:
+        except WireError:
             topic = "foreign"
         per_topic[topic] += 1
         lat[topic].append(m.log_time - m.publish_time)
@@ -63,11 +73,11 @@ def traffic(log: McapLog, sim_s: float | None = None) -> dict[str, Any]:
             "latency": latency}
 
 
-def _events(s: RunSeries, kind: str) -> list[wire.Event]:
-    return [e for e in s.events if e.kind == kind]
+def _events(run: Run, kind: str) -> list[Event]:
+    return [e for e in run.events if e.kind == kind]
 
 
-def outcome(s: RunSeries) -> dict[str, Any]:
+def outcome(s: Run) -> dict[str, Any]:
     captures = [{"guardian": e.data.get("guardian"), "t_s": e.t, "tick": e.tick}
                 for e in _events(s, "capture")]
     end = _events(s, "run_end")
@@ -82,7 +92,8 @@ def outcome(s: RunSeries) -> dict[str, Any]:
     return out
 
 
-def closest_approach(s: RunSeries) -> dict[str, Any]:
+def closest_approach(run: Run) -> dict[str, Any]:
+    s = run.tracks
     j = s.intruder
     if j is None or s.ticks.size == 0:
         return {"intruder": None}
@@ -104,8 +115,9 @@ def closest_approach(s: RunSeries) -> dict[str, Any]:
             "closest_m": best[1]["m"] if best else None}
 
 
-def speeds(s: RunSeries, series: bool = False) -> dict[str, Any]:
-    v_r, v_t = s.speeds()
+def speeds(run: Run, series: bool = False) -> dict[str, Any]:
+    s = run.tracks
+    v_r, v_t = speed_split(s)
     per = {}
     for k, g in enumerate(s.guardians):
         per[str(int(s.ids[g]))] = {"mean_abs_radial": _f(np.nanmean(np.abs(v_r[:, k]))),
@@ -121,18 +133,18 @@ def speeds(s: RunSeries, series: bool = False) -> dict[str, Any]:
                                     enumerate(per)},
                          "tangential": {gid: [_f(x) for x in v_t[:, k]] for k, gid in
                                         enumerate(per)},
-                         "h_des": [_f(x) for x in s.h_des]}
+                         "h_des": [_f(x) for x in run.commanded.h_des]}
     return out
 
 
-def pursuit(s: RunSeries) -> dict[str, Any]:
-    dt = s.dt
-    time_in = {str(int(g)): round(float(np.count_nonzero(s.phase[:, j] == Phase.PURSUIT)) * dt,
-                                  6) for j, g in enumerate(s.guardian_ids)}
-    return {"time_in_pursuit_s": time_in, "intervals": pursuit_intervals(s)}
+def pursuit(run: Run) -> dict[str, Any]:
+    dt, c = run.dt, run.commanded
+    time_in = {str(int(g)): round(float(np.count_nonzero(c.phase[:, j] == Phase.PURSUIT)) * dt,
+                                  6) for j, g in enumerate(c.guardian_ids)}
+    return {"time_in_pursuit_s": time_in, "intervals": pursuit_intervals(run)}
 
 
-def drops(log: McapLog, s: RunSeries) -> dict[str, Any]:
+def drops(log: McapLog, s: Run) -> dict[str, Any]:
     agents = {}
     for gid, st in sorted(s.statuses.items()):
         c = st.counters
@@ -153,27 +165,28 @@ def drops(log: McapLog, s: RunSeries) -> dict[str, Any]:
                                                       agents.values())),
             "world": world, "recorder": recorder,
             "recorder_state": "finished" if log.finished else "killed (file recovered)",
-            "undecodable_in_log": s.undecodable}
+            "undecodable_in_log": s.undecodable(ANALYZED)}
 
 
 def analyze(log: McapLog, series: bool = True) -> dict[str, Any]:
     """Everything `mosquito analyze` reports (with the speed series when `series`)."""
-    s = load_series(log)
-    run = log.require_run()
-    sc = s.scenario
+    r = Run(log)
+    r.load(*ANALYZED)  # one pass over the file
+    run, sc, t = r.info, r.scenario, r.tracks.t
     return {
         "path": str(log.path),
         "run": {"swarm": run.swarm, "mode": run.mode, "seed": run.seed,
-                "scenario": sc.name if sc else None, "agents": int(s.guardian_ids.size),
-                "ticks": int(s.ticks.size), "sim_time_s": _f(s.t[-1]) if s.t.size else None,
+                "scenario": sc.name if sc else None,
+                "agents": int(r.commanded.guardian_ids.size),
+                "ticks": int(r.tracks.ticks.size), "sim_time_s": _f(t[-1]) if t.size else None,
                 "rho_p": sc.perception.rho_p if sc else None,
                 "rho_a": sc.perception.rho_a if sc else None},
-        "outcome": outcome(s),
-        "closest_approach": closest_approach(s),
-        "pursuit": pursuit(s),
-        "speeds": speeds(s, series=series),
-        "traffic": traffic(log, (float(s.t[-1]) + s.dt) if s.t.size else None),
-        "drops": drops(log, s),
+        "outcome": outcome(r),
+        "closest_approach": closest_approach(r),
+        "pursuit": pursuit(r),
+        "speeds": speeds(r, series=series),
+        "traffic": traffic(log, (float(t[-1]) + r.dt) if t.size else None),
+        "drops": drops(log, r),
     }
 
 
@@ -218,3 +231,12 @@ def format_analysis(a: dict[str, Any]) -> str:
                  f"{(d['recorder'] or {}).get('lost')} ({d['recorder_state']}), undecodable in "
                  f"log {d['undecodable_in_log']}")
     return "\n".join(lines)
+
+
+def analyze_command(args: argparse.Namespace) -> int:
+    """The handler of `mosquito analyze`."""
+    log = open_log(args.path)
+    warn(log.warnings)
+    result = analyze(log, series=args.json)
+    emit(json.dumps(result, indent=1) if args.json else format_analysis(result))
+    return 0

@@ -13,6 +13,7 @@ installed. Nothing is downloaded at run time.
 
 from __future__ import annotations
 
+import argparse
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from agent.errors import LogError
+from agent.extras import require
 from agent.perception import Phase
+from logs.frames import Frame
+from logs.run import Tracks
 
 FORMATS = (".gif", ".mp4")
 
@@ -36,20 +40,17 @@ class AnimateSummary:
 
 
 @dataclass
-class _Track:
-    """The whole run as dense arrays: tick index x body."""
+class _Picture:
+    """What the animation draws: the frames of one pose source as arrays, and the captures."""
 
-    t: np.ndarray  # (K,) simulated time [s]
-    ids: list[int]
-    intruder: np.ndarray  # (B,) bool
-    pos: np.ndarray  # (K, B, 2), NaN where a body is absent
-    phase: np.ndarray  # (K, B) int, -1 intruder / absent
-    captures: list[tuple[float, float, float, int]]  # (t, x, y, guardian)
+    tracks: Tracks
+    """one row per frame, with the phase each frame shows"""
+    captures: list[tuple[float, float, float, int]]
+    """(t [s], x [m], y [m], guardian) of each capture"""
 
 
-def _track(path: str | Path) -> tuple[_Track, object]:
+def _picture(path: str | Path) -> tuple[_Picture, object]:
     from logs.foxglove_export import frames_and_notes, open_run
-    from logs.frames import Frame
 
     run = open_run(path)
     frames: list[Frame] = []
@@ -63,35 +64,26 @@ def _track(path: str | Path) -> tuple[_Track, object]:
             captures_raw.append(item)
     if not frames:
         raise LogError(f"{path}: no pose frame in the recording: nothing to animate")
-    ids = sorted({int(i) for f in frames for i in f.ids.tolist()})
-    col = {i: j for j, i in enumerate(ids)}
-    k, b = len(frames), len(ids)
-    pos = np.full((k, b, 2), np.nan)
-    phase = np.full((k, b), -1, dtype=np.int64)
-    intruder = np.zeros(b, dtype=bool)
-    for n, f in enumerate(frames):
-        cols = [col[int(i)] for i in f.ids.tolist()]
-        pos[n, cols] = f.pos
-        phase[n, cols] = f.phase
-        intruder[cols] |= f.phase < 0
-    t = np.array([f.t for f in frames])
+    tr = Tracks.from_frames(frames)
+    t, k = tr.t, len(frames)
     captures = []
     for note in captures_raw:
         gid = note.data.get("guardian", note.data.get("id"))
         tc = note.t if note.t is not None else t[-1]
-        if isinstance(gid, int) and gid in col:
+        col = tr.column(gid) if isinstance(gid, int) else None
+        if col is not None:
             n = min(int(np.searchsorted(t, tc)), k - 1)
-            x, y = pos[n, col[gid]]
+            x, y = tr.pos[n, col]
             captures.append((float(tc), float(x), float(y), gid))
-    return _Track(t, ids, intruder, pos, phase, captures), run.scenario
+    return _Picture(tr, captures), run.scenario
 
 
-def _limits(tr: _Track, rho_a: float, t0: float | None = None, t1: float | None = None
+def _limits(tr: Tracks, rho_a: float, t0: float | None = None, t1: float | None = None
             ) -> tuple[float, float, float, float]:
     """A square view around the guardians (and O) over [t0, t1], with a margin of rho_a."""
     k0 = 0 if t0 is None else int(np.searchsorted(tr.t, t0 - 1e-9))
     k1 = len(tr.t) if t1 is None else int(np.searchsorted(tr.t, t1 + 1e-9))
-    g = tr.pos[k0:max(k1, k0 + 1), ~tr.intruder].reshape(-1, 2)
+    g = tr.pos[k0:max(k1, k0 + 1), ~tr.is_intruder].reshape(-1, 2)
     g = g[np.all(np.isfinite(g), axis=1)]
     pts = np.vstack([g, np.zeros((1, 2))])
     lo, hi = pts.min(axis=0) - rho_a, pts.max(axis=0) + rho_a
@@ -108,7 +100,7 @@ def _grid_step(width: float) -> float:
 
 
 def _writer(out: Path, fps: float):
-    import imageio.v2 as iio
+    iio = require("imageio.v2", "foxglove")
 
     if out.suffix.lower() == ".gif":
         return iio.get_writer(out, mode="I", duration=1000.0 / fps, loop=0)
@@ -131,16 +123,17 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
     if fps <= 0 or speed <= 0 or size_px < 64 or trail_s < 0:
         raise LogError(f"need fps > 0, speed > 0, size >= 64 px, trail >= 0 (got fps={fps}, "
                        f"speed={speed}, size={size_px}, trail={trail_s})")
-    import matplotlib
-
+    matplotlib = require("matplotlib", "plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle
-    from tqdm import tqdm
 
+    tqdm = require("tqdm", "plot").tqdm
+    require("foxglove", "foxglove")  # logs.foxglove draws with it
     from logs.foxglove import INTRUDER_COLOUR, PHASE_COLOURS, PROTECTED_COLOUR, ViewStyle
 
-    tr, scenario = _track(path)
+    pic, scenario = _picture(path)
+    tr = pic.tracks
     style = ViewStyle.for_scenario(scenario)
     t0 = float(tr.t[0]) if start is None else max(float(start), float(tr.t[0]))
     t1 = float(tr.t[-1]) if end is None else min(float(end), float(tr.t[-1]))
@@ -193,7 +186,7 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
                 seg = tr.pos[k0:k + 1, b]
                 line.set_data(seg[:, 0], seg[:, 1])
                 ph = int(tr.phase[k, b])
-                rgb = INTRUDER_COLOUR if tr.intruder[b] else PHASE_COLOURS.get(ph, (0.5,) * 3)
+                rgb = INTRUDER_COLOUR if tr.is_intruder[b] else PHASE_COLOURS.get(ph, (0.5,) * 3)
                 line.set_color(rgb)
                 p = tr.pos[k, b]
                 offs.append(p if np.all(np.isfinite(p)) else (np.nan, np.nan))
@@ -208,7 +201,7 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
                 ra.set_visible(vis)
                 if vis:
                     rp.center = ra.center = tuple(pursuers[n])
-            done = [c for c in tr.captures if c[0] <= tr.t[k] + 1e-9]
+            done = [c for c in pic.captures if c[0] <= tr.t[k] + 1e-9]
             stars.set_offsets(np.array([(c[1], c[2]) for c in done]) if done
                               else np.zeros((0, 2)))
             n_p = int(np.sum(tr.phase[k] == Phase.PURSUIT))
@@ -223,3 +216,13 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
         writer.close()
         plt.close(fig)
     return AnimateSummary(str(out), n_frames, t0, t1, size_px, out.stat().st_size)
+
+
+def animate_command(args: argparse.Namespace) -> int:
+    """The handler of `mosquito animate`."""
+    s = animate(args.input, args.out, fps=args.fps, speed=args.speed, start=args.start,
+                end=args.end, size_px=args.size, trail_s=args.trail,
+                progress=not args.no_progress)
+    print(f"{s.output}: {s.frames} frames, t = {s.sim_start_s:.2f} .. {s.sim_end_s:.2f} s, "
+          f"{s.bytes / 1e6:.2f} MB")
+    return 0

@@ -1,25 +1,39 @@
-"""`mosquito record | replay | verify | analyze | plot | info`: the log subcommands.
+"""The log subcommands: `mosquito record | replay | verify | analyze | plot | info | export |
+animate | view`.
 
-Imports stay light here (argparse only); each handler imports what it needs, so `mosquito --help`
-stays fast. Handlers return an exit code; errors are `MosquitoError`s (one line, exit 2).
+Registration only: each handler lives in the module of the work it drives (`logs.recorder`,
+`logs.replay`, `logs.verify`, `logs.analyze`, `logs.plot`, `logs.info`, `logs.foxglove_export`,
+`logs.animate`, `logs.foxglove_live`) and is imported only when its command runs: registering
+needs no optional extra.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import sys
+import importlib
+from collections.abc import Callable
 from pathlib import Path
 
 from agent.transport import add_transport_args
 
 
+def _handler(module: str, name: str) -> Callable[[argparse.Namespace], int]:
+    """`module.name(args)`, with `module` imported when the command runs."""
+    def run(args: argparse.Namespace) -> int:
+        return getattr(importlib.import_module(module), name)(args)
+    return run
+
+
 def register(sub: argparse._SubParsersAction) -> None:
+    from logs.foxglove_live import add_view_args
+    from logs.recorder import add_record_args
+    from simulator.viewer import add_foxglove_arg
+
     p = sub.add_parser("record", help="record every sample of a swarm to an MCAP file",
                        description="Record mosquito/NAME/** to one MCAP file until SIGINT or "
                                    "SIGTERM; prints {received, written} as one JSON line.")
     add_record_args(p)
-    p.set_defaults(handler=_record)
+    p.set_defaults(handler=_handler("logs.recorder", "record"))
 
     p = sub.add_parser("replay", help="republish a recorded run over Zenoh",
                        description="Republish the recorded samples (payload bytes unchanged), "
@@ -40,11 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--linger", type=float, default=1.0, metavar="S",
                    help="keep the session open S s after the last message (default 1): closing "
                         "a Zenoh session drops what is still queued")
-    from logs.foxglove_live import add_foxglove_arg
-
     add_foxglove_arg(p)
     add_transport_args(p)
-    p.set_defaults(handler=_replay)
+    p.set_defaults(handler=_handler("logs.replay", "replay_command"))
 
     p = sub.add_parser("verify", help="re-execute the agents (and world) bit for bit",
                        description="Re-execute every recorded command with agent.controller."
@@ -56,12 +68,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--jobs", type=int, default=0,
                    help="worker processes for the agents (default: one per core, up to 4, for "
                         "logs of more than 5,000 commands)")
-    p.set_defaults(handler=_verify)
+    p.set_defaults(handler=_handler("logs.verify", "verify_command"))
 
     p = sub.add_parser("analyze", help="capture, distances, speeds, rates, latency, drops")
     p.add_argument("path", type=Path)
     p.add_argument("--json", action="store_true", help="print everything, series included")
-    p.set_defaults(handler=_analyze)
+    p.set_defaults(handler=_handler("logs.analyze", "analyze_command"))
 
     p = sub.add_parser("plot", help="Fig. 8a/8b/9-style plots of a recorded run")
     p.add_argument("path", type=Path)
@@ -70,138 +82,50 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="trajectory tails of the last S seconds (Fig. 8a: 5)")
     p.add_argument("--at", type=float, default=None, metavar="T",
                    help="panel (a) at simulation time T [s] (default: the end of the run)")
-    p.set_defaults(handler=_plot)
+    p.set_defaults(handler=_handler("logs.plot", "plot_command"))
 
     p = sub.add_parser("info", help="channels, counts, duration, metadata of a log")
     p.add_argument("path", type=Path)
     p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_info)
+    p.set_defaults(handler=_handler("logs.info", "info_command"))
 
+    p = sub.add_parser("export", help="convert a recorded run for Foxglove",
+                       description="Write a recorded run as an MCAP file Foxglove opens: "
+                                   "/scene, /tf, /events and per-guardian series (see "
+                                   "docs/foxglove.md; layout: docs/foxglove-layout.json).")
+    p.add_argument("input", type=Path, metavar="IN.mcap", help="a `mosquito record` file")
+    p.add_argument("--foxglove", action="store_true",
+                   help="Foxglove's well-known schemas (the default and only format)")
+    p.add_argument("-o", "--out", type=Path, default=None, metavar="OUT.mcap",
+                   help="output file (default: IN.foxglove.mcap)")
+    p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
+    p.add_argument("--trail", type=float, default=5.0, metavar="S",
+                   help="trail length [s of simulated time] (Fig. 8a: 5)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=_handler("logs.foxglove_export", "export_command"))
 
-def add_record_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--swarm", required=True, help="swarm name: records mosquito/NAME/**")
-    parser.add_argument("--out", required=True, type=Path, help="the MCAP file to write")
-    parser.add_argument("--metadata-json", type=Path, default=None, metavar="FILE",
-                        help="JSON object (scenario, seed, mode, ...) for the mosquito.run "
-                             "metadata record")
-    parser.add_argument("--flush", type=float, default=0.5, metavar="S",
-                        help="finish a chunk at least every S seconds (default 0.5)")
-    parser.add_argument("--linger", type=float, default=0.3, metavar="S",
-                        help="after SIGINT/SIGTERM, keep recording until no sample arrived for "
-                             "S seconds (default 0.3): what is in flight gets in")
-    parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
-    add_transport_args(parser)
+    p = sub.add_parser("animate", help="a GIF or MP4 of a recorded run (Fig. 8a, moving)",
+                       description="Render the Fig. 8a view of a recorded run over time: "
+                                   "trails, the intruder, pursuers' rho_p/rho_a rings, captures.")
+    p.add_argument("input", type=Path, metavar="IN.mcap")
+    p.add_argument("-o", "--out", type=Path, required=True, metavar="run.gif|run.mp4")
+    p.add_argument("--fps", type=float, default=10.0, help="video frames per second (10)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="simulated seconds per video second (1.0)")
+    p.add_argument("--start", type=float, default=None, metavar="S",
+                   help="first simulated time shown [s]")
+    p.add_argument("--end", type=float, default=None, metavar="S",
+                   help="last simulated time shown [s]")
+    p.add_argument("--size", type=int, default=480, metavar="PX", help="width = height (480)")
+    p.add_argument("--trail", type=float, default=5.0, metavar="S",
+                   help="trail length [s] (Fig. 8a: 5)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=_handler("logs.animate", "animate_command"))
 
-
-def _emit(text: str) -> None:
-    """Print to stdout; a closed pipe (`mosquito info x | head`) ends quietly."""
-    import os
-
-    try:
-        print(text, flush=True)
-    except BrokenPipeError:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-
-
-def _warn(lines) -> None:
-    for line in lines:
-        print(line, file=sys.stderr)
-
-
-def _record(args: argparse.Namespace) -> int:
-    from logs.recorder import record
-
-    return record(args)
-
-
-def _info(args: argparse.Namespace) -> int:
-    from logs.info import describe, format_info
-    from logs.reader import open_log
-
-    d = describe(open_log(args.path))
-    if args.json:
-        _emit(json.dumps(d, indent=1))
-    else:
-        _warn(d["warnings"])
-        _emit(format_info(d))
-    return 0
-
-
-def _replay(args: argparse.Namespace) -> int:
-    import signal
-    import threading
-
-    from agent.transport import session_from_args
-    from logs.reader import open_log
-    from logs.replay import ReplayOptions, replay
-
-    opts = ReplayOptions(rate=None if args.fast else args.rate, start_s=args.start,
-                         end_s=args.end, loop=args.loop, swarm=args.swarm, wait_s=args.wait,
-                         linger_s=args.linger)
-    log = open_log(args.path)
-    _warn(log.warnings)
-    log.require_run()
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    session = session_from_args(args)
-    viewer = None
-    try:
-        if args.foxglove is not None:  # the live view of the replayed run
-            from agent.config import scenario_from_dict
-            from logs.foxglove_live import spawn_viewer, wait_viewer
-
-            run = log.run
-            scenario = scenario_from_dict(run.scenario) if run.scenario else None
-            viewer = spawn_viewer(args.swarm or run.swarm, args.connect, args.foxglove,
-                                  scenario=scenario)
-            wait_viewer(session, args.swarm or run.swarm, proc=viewer)
-            print(f"mosquito replay: Foxglove live view on ws://127.0.0.1:{args.foxglove}",
-                  file=sys.stderr, flush=True)
-        stats = replay(log, session, opts, stop)
-    finally:
-        if viewer is not None:
-            from logs.foxglove_live import stop_viewer
-
-            stop_viewer(viewer)
-        session.close()
-    if not stats["matched"]:
-        print(f"mosquito replay: warning: no subscriber matched within {args.wait} s",
-              file=sys.stderr)
-    print(json.dumps(stats), flush=True)
-    return 0
-
-
-def _verify(args: argparse.Namespace) -> int:
-    from logs.reader import open_log
-    from logs.verify import format_report, verify
-
-    log = open_log(args.path)
-    _warn(log.warnings)
-    report = verify(log, jobs=args.jobs)
-    _warn(report["warnings"])
-    _emit(json.dumps(report, indent=1) if args.json else format_report(report))
-    return 0 if report["ok"] else 1
-
-
-def _analyze(args: argparse.Namespace) -> int:
-    from logs.analyze import analyze, format_analysis
-    from logs.reader import open_log
-
-    log = open_log(args.path)
-    _warn(log.warnings)
-    result = analyze(log, series=args.json)
-    _emit(json.dumps(result, indent=1) if args.json else format_analysis(result))
-    return 0
-
-
-def _plot(args: argparse.Namespace) -> int:
-    from logs.plot import plot_run
-    from logs.reader import open_log
-
-    log = open_log(args.path)
-    _warn(log.warnings)
-    plot_run(log, args.out, tail_s=args.tail, at_s=args.at)
-    print(f"wrote {args.out}")
-    return 0
+    p = sub.add_parser("view", help="serve a live swarm to Foxglove (WebSocket)",
+                       description="Subscribe to a running swarm and serve it to Foxglove over "
+                                   "its WebSocket protocol: open ws://HOST:PORT in Foxglove.")
+    add_view_args(p)
+    add_transport_args(p)
+    p.set_defaults(handler=_handler("logs.foxglove_live", "serve"))

@@ -1,7 +1,7 @@
 """`mosquito export --foxglove IN.mcap -o OUT.mcap`: a recorded run as an MCAP Foxglove opens.
 
-The recording holds msgpack payloads (agent/wire.py) that Foxglove cannot decode. This reads it
-through `logs.reader`, assembles one frame per world tick or mocap frame (`logs.frames`), and
+The recording holds msgpack payloads (agent/messages.py) that Foxglove cannot decode. This reads
+it as a `logs.run.Run`, assembles one frame per world tick or mocap frame (`logs.frames`), and
 writes the channels of `logs.foxglove` (protobuf well-known schemas and JSON series) with the
 official foxglove-sdk MCAP writer. Every message keeps the recorded log time, so Foxglove's
 timeline is the run's. The run's `mosquito.run` metadata is copied, and a `mosquito.export`
@@ -14,22 +14,26 @@ with a warning.
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
+import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agent import __version__, wire
-from agent.config import Scenario, scenario_from_dict
-from agent.errors import ConfigError, LogError
-from logs.frames import CommandGate, Frame, FrameAssembler, Note
+from agent import __version__
+from agent.errors import LogError
+from agent.extras import require
+from agent.keys import PREFIX
+from logs.frames import VIEW_TOPICS, CommandGate, Frame, FrameAssembler, Note
+from logs.reader import open_log
+from logs.run import Run
 
 EXPORT_METADATA = "mosquito.export"
 SOURCE_METADATA = "mosquito.source_run"
-#: wire topics the views are made of (gs telemetry carries the ground station's failsafe)
-VIEW_TOPICS = ("pose", "clock", "cmd", "status", "event", "param", "gs")
 
 
 @dataclass
@@ -53,60 +57,41 @@ class ExportSummary:
         return self.sim_time_s / self.wall_s if self.wall_s > 0 else float("inf")
 
 
-@dataclass
-class Run:
-    """A recorded run opened for viewing: its scenario (if recorded) and its decoded samples."""
-
-    path: Path
-    scenario: Scenario | None
-    metadata: dict[str, dict[str, str]]
-    message_count: int
-    recovered: bool
-    warnings: list[str]
-    _log: Any
-    drops: wire.DropCounter = field(default_factory=wire.DropCounter)
-    commands_skipped: int = 0
-
-    def samples(self, topics: tuple[str, ...] = VIEW_TOPICS) -> Iterator[tuple[int, Any]]:
-        """(log time [ns], decoded wire message) in receive order; bad payloads are counted in
-        `drops` and skipped. Commands are decoded only while a live parameter change is not
-        yet confirmed by every guardian's commands (`frames.CommandGate`)."""
-        decode = self.drops.decode_or_count
-        gate = CommandGate()
-        for topic, _args, m in self._log.wire_messages(topics=topics):
-            if topic == "cmd" and not gate.open:
-                self.commands_skipped += 1
-                continue
-            msg = decode(topic, m.data)
-            if msg is not None:
-                gate.see(topic, msg)
-                yield m.log_time, msg
-
-
 def open_run(path: str | Path) -> Run:
-    """Open a `mosquito record` file; LogError if it is not one (or from a future schema)."""
-    from logs.reader import open_log
-
+    """Open a `mosquito record` file to view; LogError if it is not one (or from a future
+    schema), is an export already, or holds no message of its swarm."""
     log = open_log(path)
     if EXPORT_METADATA in log.metadata:
         raise LogError(f"{path} is already a Foxglove export (it has {EXPORT_METADATA} "
                        "metadata): open it in Foxglove, or export the recording it came from")
-    run = log.require_run()  # foreign MCAP, future schema: LogError
-    if not any(c.topic.startswith(f"{wire.PREFIX}/{run.swarm}/") for c in log.channels.values()):
+    run = Run(log)  # foreign MCAP, future schema: LogError
+    swarm = run.info.swarm
+    if not any(c.topic.startswith(f"{PREFIX}/{swarm}/") for c in log.channels.values()):
         if log.recovered:
             raise LogError(f"{path} was cut before its first complete chunk (recorder killed "
                            "within its first second?): no message to show")
-        raise LogError(f"{path}: no channel of swarm {run.swarm!r}: nothing to show")
-    scenario = None
-    warnings = list(log.warnings)
-    if run.scenario is not None:
-        try:
-            scenario = scenario_from_dict(run.scenario)
-        except ConfigError as exc:
-            warnings.append(f"warning: the recorded scenario does not load ({exc}); "
-                            "drawing with default ranges")
-    return Run(Path(path), scenario, dict(log.metadata), log.message_count, log.recovered,
-               warnings, log)
+        raise LogError(f"{path}: no channel of swarm {swarm!r}: nothing to show")
+    return run
+
+
+def view_warnings(run: Run) -> list[str]:
+    """The log's warnings, and one if the recorded scenario does not load."""
+    warnings = list(run.log.warnings)
+    if run.scenario_error is not None:
+        warnings.append(f"warning: the recorded scenario does not load ({run.scenario_error}); "
+                        "drawing with default ranges")
+    return warnings
+
+
+def samples(run: Run) -> Iterator[tuple[int, Any]]:
+    """(log time [ns], decoded message) of the view topics in receive order; bad payloads are
+    counted in `run.drops` and skipped. Commands are decoded only while a live parameter change
+    is not yet confirmed by every guardian's commands (`frames.CommandGate`)."""
+    gate = CommandGate()
+    for topic, log_time, msg in run.stream(VIEW_TOPICS,
+                                           keep=lambda topic: topic != "cmd" or gate.open):
+        gate.see(topic, msg)
+        yield log_time, msg
 
 
 def assembler_for(run: Run) -> FrameAssembler:
@@ -117,7 +102,7 @@ def frames_and_notes(run: Run, asm: FrameAssembler | None = None,
                      on_message: Callable[[], None] | None = None) -> Iterator[Frame | Note]:
     """Every frame and note of a run, in log-time order of completion."""
     asm = asm or assembler_for(run)
-    for log_time, msg in run.samples():
+    for log_time, msg in samples(run):
         if on_message is not None:
             on_message()
         yield from asm.feed(log_time, msg)
@@ -127,9 +112,9 @@ def frames_and_notes(run: Run, asm: FrameAssembler | None = None,
 def export(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False,
            progress: bool = False, trail_s: float = 5.0) -> ExportSummary:
     """Write the Foxglove view of the run at `in_path` to `out_path`; return what was done."""
-    import foxglove
+    foxglove = require("foxglove", "foxglove")
+    tqdm = require("tqdm", "plot").tqdm
     from foxglove.mcap import MCAPCompression, MCAPWriteOptions
-    from tqdm import tqdm
 
     from logs.foxglove import FoxgloveChannels, SceneRenderer, ViewStyle
 
@@ -140,8 +125,8 @@ def export(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False
         raise LogError(f"{out_path} exists: remove it or pass --force to overwrite it")
     t0 = time.perf_counter()
     run = open_run(in_path)
-    summary = ExportSummary(str(in_path), str(out_path), recovered=run.recovered,
-                            warnings=list(run.warnings))
+    summary = ExportSummary(str(in_path), str(out_path), recovered=run.log.recovered,
+                            warnings=view_warnings(run))
     style = ViewStyle.for_scenario(run.scenario, trail_s=trail_s)
     renderer = SceneRenderer(style)
     tmp = out_path.with_name(out_path.name + ".partial")
@@ -156,7 +141,7 @@ def export(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False
     ok = closed = False
     try:
         chans = FoxgloveChannels(ctx)
-        bar = tqdm(total=run.message_count, unit="msg", desc="export", disable=not progress,
+        bar = tqdm(total=run.log.message_count, unit="msg", desc="export", disable=not progress,
                    leave=False)
         t_first = t_last = None
         asm = assembler_for(run)
@@ -169,20 +154,20 @@ def export(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False
             t_first = item.t if t_first is None else t_first
             t_last = item.t
         bar.close()
-        meta = run.metadata.get("mosquito.run")
+        meta = run.log.metadata.get("mosquito.run")
         if meta:  # not "mosquito.run": the export is not a recording the log tools could read
             writer.write_metadata(SOURCE_METADATA, meta)
         summary.frames = chans.counts["scene"]
         summary.frames_incomplete = asm.frames_incomplete
         summary.events = chans.counts["events"]
         summary.series = chans.counts["series"]
-        summary.messages_in = run.message_count
+        summary.messages_in = run.log.message_count
         summary.dropped = dict(run.drops.counts)
         summary.sim_time_s = 0.0 if t_first is None else t_last - t_first
         writer.write_metadata(EXPORT_METADATA, {
             "source": in_path.name, "tool": "mosquito export --foxglove",
             "package_version": __version__, "frames": str(summary.frames),
-            "events": str(summary.events), "recovered": str(run.recovered).lower()})
+            "events": str(summary.events), "recovered": str(run.log.recovered).lower()})
         writer.close()
         closed = True
         if summary.frames == 0:
@@ -199,3 +184,24 @@ def export(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False
             f"warning: {run.drops.total} bad payload(s) skipped ({run.drops.last_error})")
     summary.wall_s = time.perf_counter() - t0
     return summary
+
+
+def export_command(args: argparse.Namespace) -> int:
+    """The handler of `mosquito export --foxglove`."""
+    out = args.out or args.input.with_name(args.input.stem + ".foxglove.mcap")
+    s = export(args.input, out, overwrite=args.force, progress=not args.no_progress,
+               trail_s=args.trail)
+    for line in s.warnings:
+        print(line, file=sys.stderr)
+    if args.json:
+        print(json.dumps({"input": s.input, "output": s.output, "frames": s.frames,
+                          "frames_incomplete": s.frames_incomplete, "events": s.events,
+                          "series": s.series, "messages_in": s.messages_in,
+                          "dropped": s.dropped, "sim_time_s": round(s.sim_time_s, 6),
+                          "wall_s": round(s.wall_s, 4), "speedup": round(s.speedup, 2),
+                          "recovered": s.recovered}))
+    else:
+        print(f"{s.output}: {s.frames} frames, {s.events} events, {s.sim_time_s:.1f} s of run "
+              f"exported in {s.wall_s:.2f} s ({s.speedup:.0f}x); open it in Foxglove with "
+              "docs/foxglove-layout.json")
+    return 0

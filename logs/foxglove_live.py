@@ -30,126 +30,24 @@ viewer process cannot stall publishers that use BLOCK (the world and the agents 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import msgpack
 
-from agent import wire
 from agent.errors import ConfigError, TransportError
-
-DEFAULT_PORT = 8765
-DEFAULT_HOST = "127.0.0.1"
-#: wire topics the views are made of (the same as the export's)
-VIEW_TOPICS = ("pose", "clock", "cmd", "status", "event", "param", "gs")
-
-
-# ---- helpers for the commands that start a viewer (run, replay, ground-station) -------------
-
-
-def _port(text: str) -> int:
-    try:
-        port = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"port {text!r} is not a number") from None
-    if not 0 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"port {port} is not in 0..65535")
-    return port
-
-
-def add_foxglove_arg(parser: argparse.ArgumentParser) -> None:
-    """`--foxglove [PORT]`: also start the live Foxglove viewer (args.foxglove: port or None)."""
-    parser.add_argument(
-        "--foxglove", nargs="?", type=_port, const=DEFAULT_PORT, default=None, metavar="PORT",
-        help=f"also serve the swarm live to Foxglove on ws://{DEFAULT_HOST}:PORT "
-             f"(default port {DEFAULT_PORT}); see docs/foxglove.md")
-
-
-def viewer_command(swarm: str, connect: Sequence[str], port: int = DEFAULT_PORT,
-                   host: str = DEFAULT_HOST, scenario: Any = None) -> list[str]:
-    """The viewer's command line. `scenario`: a preset name or TOML path, or a `Scenario` (it
-    then travels as JSON on the command line)."""
-    cmd = [sys.executable, "-m", "logs.foxglove_live", "--swarm", swarm, "--port", str(port),
-           "--host", host]
-    if hasattr(scenario, "to_dict"):
-        cmd += ["--scenario-json", json.dumps(scenario.to_dict())]
-    elif scenario is not None:
-        cmd += ["--scenario", str(scenario)]
-    for ep in connect:
-        cmd += ["--connect", ep]
-    return cmd
-
-
-def spawn_viewer(swarm: str, connect: Sequence[str] | str, port: int = DEFAULT_PORT,
-                 host: str = DEFAULT_HOST, scenario: Any = None,
-                 **popen_kw: Any) -> subprocess.Popen:
-    """Start the viewer as a child process (stdout/stderr inherited unless given).
-
-    `scenario`: a preset name, a TOML path or a `Scenario`, for the rho_p / rho_a rings
-    (default: fig5's).
-    Wait for it with `wait_viewer` (its liveliness token); stop it with SIGINT (or
-    `stop_viewer`). `popen_kw` go to `subprocess.Popen` (e.g. `start_new_session=True`).
-    """
-    connect = [connect] if isinstance(connect, str) else list(connect)
-    if not connect:
-        raise TransportError("the Foxglove viewer needs a --connect endpoint (the run's router)")
-    return subprocess.Popen(viewer_command(swarm, connect, port, host, scenario), **popen_kw)
-
-
-def wait_viewer(session, swarm: str, timeout: float = 15.0,
-                proc: subprocess.Popen | None = None) -> None:
-    """Block until the viewer's liveliness token appears (TransportError after `timeout`)."""
-    key = wire.Keys(swarm).alive("viewer", 0)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc is not None and proc.poll() is not None:
-            raise TransportError(f"the Foxglove viewer exited with code {proc.returncode} "
-                                 "before it was ready (is the port free?)")
-        if any(r.ok is not None for r in session.liveliness().get(key, timeout=0.5)):
-            return
-        time.sleep(0.05)
-    raise TransportError(f"the Foxglove viewer did not come up within {timeout} s")
-
-
-def stop_viewer(proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
-    """SIGINT, wait, then SIGKILL."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=timeout)
-    return proc.returncode
-
-
-def viewer_zid(swarm: str, port: int = DEFAULT_PORT) -> str:
-    """The Zenoh id the viewer of `swarm` serving on `port` uses (32 hex digits)."""
-    digest = hashlib.sha256(f"mosquito-viewer/{swarm}/{port}".encode()).hexdigest()
-    return "f" + digest[:31]  # Zenoh refuses an id with a leading 0 digit
-
-
-def viewer_qos(zids: Sequence[str]) -> dict[str, object]:
-    """Router config (a `make_config(extra=...)` entry) that sends the viewers every sample with
-    congestion control DROP, whatever the publisher asked for.
-
-    The world and the agents publish with BLOCK. A viewer process that is frozen (SIGSTOP, a
-    debugger, Ctrl-Z) stops reading its link; with BLOCK the router would wait for that link and
-    stall the whole swarm (measured: agents declared lost). With this rule on the router,
-    only the viewer loses samples."""
-    return {"qos/network": [{
-        "id": "mosquito-viewers-drop", "zids": list(zids), "messages": ["put", "delete"],
-        "flows": ["egress"], "overwrite": {"congestion_control": "drop"}}]}
-
+from agent.extras import require
+from agent.keys import Keys, check_name
+from agent.messages import DropCounter
+from agent.transport import VIEWER_HOST, VIEWER_PORT, viewer_zid
+from logs.frames import VIEW_TOPICS
+from simulator.viewer import port_arg
 
 # ---- conflation ------------------------------------------------------------------------------
 
@@ -235,19 +133,20 @@ class ViewerStats:
 class Viewer:
     """Serves one swarm to Foxglove; `run(stop)` blocks until `stop` is set."""
 
-    def __init__(self, session, swarm: str, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+    def __init__(self, session, swarm: str, host: str = VIEWER_HOST, port: int = VIEWER_PORT,
                  rate_hz: float = 20.0, backlog: int = 256, ring: int = 8192,
                  scenario=None) -> None:
-        import foxglove
         import zenoh
+
+        foxglove = require("foxglove", "foxglove")
 
         from logs.foxglove import FoxgloveChannels, SceneRenderer, ViewStyle
         from logs.frames import CommandGate, FrameAssembler
 
-        self.keys = wire.Keys(swarm)
+        self.keys = Keys(swarm)
         self.period = 1.0 / rate_hz
         self.stats = ViewerStats()
-        self.drops = wire.DropCounter()
+        self.drops = DropCounter()
         self.style = ViewStyle.for_scenario(scenario)
         self.renderer = SceneRenderer(self.style)
         self.assembler = FrameAssembler(scenario.gains.h_des if scenario is not None else None)
@@ -348,10 +247,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def add_view_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--swarm", required=True, help="the swarm to watch (mosquito/NAME/**)")
-    parser.add_argument("--port", type=_port, default=DEFAULT_PORT,
-                        help=f"WebSocket port (default {DEFAULT_PORT}; 0: any free port)")
-    parser.add_argument("--host", default=DEFAULT_HOST,
-                        help=f"address to serve on (default {DEFAULT_HOST}; 0.0.0.0: all)")
+    parser.add_argument("--port", type=port_arg, default=VIEWER_PORT,
+                        help=f"WebSocket port (default {VIEWER_PORT}; 0: any free port)")
+    parser.add_argument("--host", default=VIEWER_HOST,
+                        help=f"address to serve on (default {VIEWER_HOST}; 0.0.0.0: all)")
     g = parser.add_mutually_exclusive_group()
     g.add_argument("--scenario", default=None, metavar="NAME_OR_FILE",
                    help="draw with this scenario's rho_p, rho_a (default: fig5's ranges)")
@@ -372,7 +271,8 @@ def serve(args: argparse.Namespace) -> int:
     from agent.config import load_scenario, scenario_from_dict
     from agent.transport import session_from_args
 
-    wire.check_name("swarm name", args.swarm)
+    check_name("swarm name", args.swarm)
+    require("foxglove", "foxglove")
     if not 0 < args.rate <= 1000:
         raise TransportError(f"--rate {args.rate} must be in (0, 1000] Hz")
     if not 0 <= args.nice <= 19:

@@ -1,6 +1,6 @@
 """Frames of a run: the wire messages of one swarm, assembled into one snapshot per world tick.
 
-Pure (numpy and the standard library, plus the message classes of `agent.wire`): the Foxglove
+Pure (numpy and the standard library, plus the message classes of `agent.messages`): the Foxglove
 export, the live viewer and `mosquito animate` feed it the same samples and so see the same
 frames. A frame is every body of one tick or mocap frame (`PoseCell`s merged), with each
 guardian's phase and target as the agents last reported them (`Command`, `Status`), overridden by
@@ -25,9 +25,11 @@ from typing import Any
 
 import numpy as np
 
+from agent.messages import Clock, Command, Event, Param, PoseCell, Status
 from agent.perception import Kind, Phase
-from agent.wire import Clock, Command, Event, Param, PoseCell, Status
 
+#: wire topics the views are made of (gs telemetry carries the ground station's failsafe)
+VIEW_TOPICS = ("pose", "clock", "cmd", "status", "event", "param", "gs")
 #: event kinds that put a guardian in the LOST or FAILSAFE phase (data names its id)
 LOST_KINDS = frozenset({"agent_lost", "lost"})
 REJOIN_KINDS = frozenset({"agent_rejoined"})

@@ -1,11 +1,14 @@
-"""`mosquito info PATH`: what a log holds, whether it was finished or recovered. Pure."""
+"""`mosquito info PATH`: what a log holds, whether it was finished or recovered."""
 
 from __future__ import annotations
 
+import argparse
+import json
 from typing import Any
 
 from logs import layout
-from logs.reader import McapLog, recorder_summary
+from logs.console import emit, warn
+from logs.reader import McapLog, open_log, recorder_summary
 
 
 def describe(log: McapLog) -> dict[str, Any]:
@@ -55,3 +58,14 @@ def format_info(d: dict[str, Any], width: int = 100) -> str:
         lines.append(f"{c['count']:>9} {c['rate_hz']:>9.2f}  {c['topic']}  "
                      f"[{c['schema'] or '-'}, {c['encoding']}]")
     return "\n".join(lines)
+
+
+def info_command(args: argparse.Namespace) -> int:
+    """The handler of `mosquito info`."""
+    d = describe(open_log(args.path))
+    if args.json:
+        emit(json.dumps(d, indent=1))
+    else:
+        warn(d["warnings"])
+        emit(format_info(d))
+    return 0

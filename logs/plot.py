@@ -11,36 +11,41 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
 
 from agent.errors import LogError
-from logs.reader import McapLog
-from logs.series import RunSeries, load_series, pursuit_intervals
+from agent.extras import require
+from logs.console import warn
+from logs.reader import McapLog, open_log
+from logs.run import Run
+from logs.series import pursuit_intervals
+from logs.series import speeds as speed_split
 
 
 def plot_run(log: McapLog, out: Path, tail_s: float = 5.0, at_s: float | None = None,
              dpi: int = 110) -> Path:
     """Write the three panels of `log` to the PNG `out` (panel (a) at time `at_s`, default the
     end of the run); return its path."""
-    import matplotlib
-
+    matplotlib = require("matplotlib", "plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    s = load_series(log)
-    if s.ticks.size == 0:
+    run = Run(log)
+    run.load("pose", "cmd")  # one pass over the file
+    if run.tracks.ticks.size == 0:
         raise LogError(f"{log.path}: no pose cells to plot")
     fig = plt.figure(figsize=(12, 6.2))
     grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.25), hspace=0.38, wspace=0.22)
-    trajectories(fig.add_subplot(grid[:, 0]), s, tail_s, at_s)
-    speeds(fig.add_subplot(grid[0, 1]), s)
-    pursuit_distance(fig.add_subplot(grid[1, 1]), s)
-    run = log.require_run()
-    name = s.scenario.name if s.scenario else "?"
-    fig.suptitle(f"{run.swarm}: {name}, seed {run.seed}, {s.guardians.size} guardians "
-                 f"({run.mode or 'unknown mode'})", fontsize=11)
+    trajectories(fig.add_subplot(grid[:, 0]), run, tail_s, at_s)
+    speeds(fig.add_subplot(grid[0, 1]), run)
+    pursuit_distance(fig.add_subplot(grid[1, 1]), run)
+    info = run.info
+    name = run.scenario.name if run.scenario else "?"
+    fig.suptitle(f"{info.swarm}: {name}, seed {info.seed}, {run.tracks.guardians.size} guardians "
+                 f"({info.mode or 'unknown mode'})", fontsize=11)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -52,8 +57,9 @@ def plot_run(log: McapLog, out: Path, tail_s: float = 5.0, at_s: float | None = 
     return out
 
 
-def trajectories(ax, s: RunSeries, tail_s: float, at_s: float | None = None) -> None:
+def trajectories(ax, run: Run, tail_s: float, at_s: float | None = None) -> None:
     """Fig. 8a: positions at time at_s (default: the last tick) with tails of tail_s seconds."""
+    s, scenario = run.tracks, run.scenario
     k = s.ticks.size - 1
     if at_s is not None:
         k = min(k, max(0, int(np.searchsorted(s.t, at_s))))
@@ -68,7 +74,7 @@ def trajectories(ax, s: RunSeries, tail_s: float, at_s: float | None = None) -> 
     # the view: the guardians' tails (the swarm), not wherever the intruder has flown off to
     g = s.pos[lo:k + 1][:, s.guardians].reshape(-1, 2)
     g = g[np.isfinite(g).all(axis=1)]
-    reach = 1.0 if s.scenario is None else s.scenario.perception.rho_a
+    reach = 1.0 if scenario is None else scenario.perception.rho_a
     half = max(float(np.max(np.abs(g))) if g.size else 0.0, reach) * 1.15
     j = s.intruder
     if j is not None:
@@ -79,8 +85,8 @@ def trajectories(ax, s: RunSeries, tail_s: float, at_s: float | None = None) -> 
         elif np.isfinite(x):
             ax.plot([], [], "^", color="crimson", label=f"intruder (off view at {x:.1f}, {y:.1f})")
     ax.plot(0, 0, "P", ms=9, color="forestgreen", label="O")
-    if s.scenario is not None:
-        p = s.scenario.perception
+    if scenario is not None:
+        p = scenario.perception
         for r, style in ((p.rho_p, ":"), (p.rho_a, "--")):
             ax.add_patch(_circle((0, 0), r, style))
     ax.set_xlim(-half, half)
@@ -94,18 +100,19 @@ def trajectories(ax, s: RunSeries, tail_s: float, at_s: float | None = None) -> 
     ax.grid(alpha=0.3)
 
 
-def speeds(ax, s: RunSeries) -> None:
+def speeds(ax, run: Run) -> None:
     """Fig. 8b: mean |v_r| and |v_t| over the guardians, with |h_des| on a second axis."""
-    v_r, v_t = s.speeds()
+    t, h_des = run.tracks.t, run.commanded.h_des
+    v_r, v_t = speed_split(run.tracks)
     with np.errstate(all="ignore"):
-        ax.plot(s.t, np.nanmean(np.abs(v_r), axis=1), lw=1.0, label="radial |v_r|")
-        ax.plot(s.t, np.nanmean(np.abs(v_t), axis=1), lw=1.0, label="tangential |v_t|")
+        ax.plot(t, np.nanmean(np.abs(v_r), axis=1), lw=1.0, label="radial |v_r|")
+        ax.plot(t, np.nanmean(np.abs(v_t), axis=1), lw=1.0, label="tangential |v_t|")
     ax.set_ylabel("speed [m/s]")
     ax.set_title("(b) speeds averaged over the guardians, and |h_des|", fontsize=10)
     ax.grid(alpha=0.3)
-    if np.isfinite(s.h_des).any():
+    if np.isfinite(h_des).any():
         tw = ax.twinx()
-        tw.plot(s.t, np.abs(s.h_des), color="black", lw=1.2, alpha=0.6, label="|h_des|")
+        tw.plot(t, np.abs(h_des), color="black", lw=1.2, alpha=0.6, label="|h_des|")
         tw.set_ylabel("|h_des| [m$^2$/s]")
         tw.legend(loc="upper right", fontsize=8)
     else:
@@ -114,9 +121,10 @@ def speeds(ax, s: RunSeries) -> None:
     ax.legend(loc="upper left", fontsize=8)
 
 
-def pursuit_distance(ax, s: RunSeries) -> None:
+def pursuit_distance(ax, run: Run) -> None:
     """Fig. 9: distance from each pursuer to its target during pursuit, rho_p and rho_a."""
-    intervals = pursuit_intervals(s)
+    s, scenario = run.tracks, run.scenario
+    intervals = pursuit_intervals(run)
     for iv in intervals:
         g, tgt = s.column(iv["guardian"]), s.column(iv["target"])
         if g is None or tgt is None:
@@ -124,8 +132,8 @@ def pursuit_distance(ax, s: RunSeries) -> None:
         a, b = iv["start"], iv["end"]
         ax.plot(s.t[a:b], s.distance(g, tgt)[a:b], lw=1.2,
                 label=f"guardian {iv['guardian']}")
-    if s.scenario is not None:
-        p = s.scenario.perception
+    if scenario is not None:
+        p = scenario.perception
         ax.axhline(p.rho_p, ls=":", color="grey", label=r"$\rho_p$")
         ax.axhline(p.rho_a, ls="--", color="grey", label=r"$\rho_a = r_{cap}$")
     if not intervals:
@@ -133,15 +141,14 @@ def pursuit_distance(ax, s: RunSeries) -> None:
     ax.set_xlabel("t [s]")
     ax.set_ylabel("distance to target [m]")
     ax.set_title("(c) pursuit: distance to the target", fontsize=10)
-    top = s.scenario.perception.rho_a * 1.2 if s.scenario is not None else None
+    top = scenario.perception.rho_a * 1.2 if scenario is not None else None
     ax.set_ylim(0, top)
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
 
 
 def _guardian_colours(n: int) -> list:
-    import matplotlib
-
+    matplotlib = require("matplotlib", "plot")
     cmap = matplotlib.colormaps["tab20" if n > 10 else "tab10"]
     return [cmap(i % cmap.N) for i in range(n)]
 
@@ -150,3 +157,12 @@ def _circle(center, r: float, style: str):
     from matplotlib.patches import Circle
 
     return Circle(center, r, fill=False, ls=style, color="forestgreen", alpha=0.6)
+
+
+def plot_command(args: argparse.Namespace) -> int:
+    """The handler of `mosquito plot`."""
+    log = open_log(args.path)
+    warn(log.warnings)
+    plot_run(log, args.out, tail_s=args.tail, at_s=args.at)
+    print(f"wrote {args.out}")
+    return 0

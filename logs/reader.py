@@ -26,9 +26,10 @@ from mcap.opcode import Opcode
 from mcap.records import Channel as McapChannel
 from mcap.records import Header, Metadata, Schema
 
-from agent import wire
-from agent.errors import LogError
+from agent.errors import LogError, WireError
+from agent.keys import Keys
 from logs import layout
+from logs.metadata import RunInfo, parse_run_metadata
 
 MAGIC = b"\x89MCAP0\r\n"
 _REC = struct.Struct("<BQ")
@@ -83,7 +84,7 @@ class McapLog:
     start_ns: int | None = None
     end_ns: int | None = None
     chunks: list[_ChunkRef] = field(default_factory=list)
-    run: layout.RunInfo | None = None
+    run: RunInfo | None = None
     run_error: str | None = None
     _schemas: dict[int, Schema] = field(default_factory=dict, repr=False)
 
@@ -102,7 +103,7 @@ class McapLog:
             return 0.0
         return (self.end_ns - self.start_ns) / 1e9
 
-    def require_run(self) -> layout.RunInfo:
+    def require_run(self) -> RunInfo:
         """The parsed `mosquito.run` metadata, or LogError (foreign MCAP, future schema)."""
         if self.run is None:
             raise LogError(f"{self.path}: {self.run_error}")
@@ -133,15 +134,15 @@ class McapLog:
 
     def wire_messages(self, topics: Iterable[str] | None = None, **kw) -> Iterator[
             tuple[str, tuple[str, ...], LogMessage]]:
-        """(wire topic, key args, message) of this run's msgpack channels (see wire.Keys)."""
+        """(wire topic, key args, message) of this run's msgpack channels (see agent.keys.Keys)."""
         run = self.require_run()
-        keys = wire.Keys(run.swarm)
+        keys = Keys(run.swarm)
         wanted = None if topics is None else set(topics)
         parsed: dict[str, tuple[str, tuple[str, ...]] | None] = {}
         for ch in self.channels.values():
             try:
                 tp = keys.parse(ch.topic)
-            except wire.WireError:
+            except WireError:
                 tp = None
             ok = tp and ch.message_encoding == layout.MESSAGE_ENCODING and (
                 wanted is None or tp[0] in wanted)
@@ -300,7 +301,7 @@ def _check_run(log: McapLog) -> None:
         log.warnings.append(f"warning: {log.run_error}")
     else:
         try:
-            log.run = layout.parse_run_metadata(meta)
+            log.run = parse_run_metadata(meta)
         except LogError as exc:
             log.run_error = str(exc)
             log.warnings.append(f"warning: {exc}")

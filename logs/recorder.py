@@ -29,9 +29,10 @@ from typing import Any
 import msgpack
 from mcap.writer import CompressionType, Writer
 
-from agent import wire
-from agent.errors import LogError
+from agent.errors import LogError, WireError
+from agent.keys import Keys, check_name
 from logs import layout
+from logs.metadata import load_metadata_file, run_metadata
 
 _STAMP_TAIL = b"\xa5stamp\xcf"  # msgpack: fixstr "stamp", then uint64 (every stamp > 2^32 ns)
 
@@ -61,7 +62,7 @@ class Recorder:
     def __init__(self, out: Path, swarm: str, metadata: dict[str, Any] | None = None,
                  flush_s: float = 0.5, compression: str = "zstd",
                  chunk_size: int = 1 << 20) -> None:
-        self.keys = wire.Keys(swarm)
+        self.keys = Keys(swarm)
         self.out = Path(out)
         self.flush_s = flush_s
         self.received = 0
@@ -87,7 +88,7 @@ class Recorder:
             raise LogError(f"cannot write {self.out}: {exc.strerror}") from None
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
         self._writer.start(profile="", library=f"{layout.LIBRARY} mcap-python")
-        self.run_meta = layout.run_metadata(swarm, metadata)
+        self.run_meta = run_metadata(swarm, metadata)
         self._writer.add_metadata(layout.RUN_METADATA, self.run_meta)
         self._file.flush()
         self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
@@ -95,22 +96,21 @@ class Recorder:
 
     # ---- producer side (the Zenoh callback thread) -------------------------------------------
     def push(self, key: str, payload: bytes, t_ns: int | None = None) -> None:
-        """Queue one sample; never blocks, never does I/O."""
+        """Queue one sample received at `t_ns` (default: now); never blocks, never does I/O."""
         self.received += 1
         self._queue.append((time.time_ns() if t_ns is None else t_ns, key, payload))
 
     def on_sample(self, sample) -> None:
-        """zenoh subscriber callback."""
+        """zenoh subscriber callback: `push` the sample, stamped with its receive time."""
         t = time.time_ns()
-        self.received += 1
-        self._queue.append((t, str(sample.key_expr), sample.payload.to_bytes()))
+        self.push(str(sample.key_expr), sample.payload.to_bytes(), t)
 
     # ---- writer thread ---------------------------------------------------------------------------
     def _channel(self, key: str) -> int:
         try:
             topic, _ = self.keys.parse(key)
             name = layout.schema_name(topic)
-        except wire.WireError:
+        except WireError:
             topic, name = "", layout.UNKNOWN_SCHEMA
             self.foreign_keys += 1
         sid = self._schemas.get(name)
@@ -183,17 +183,35 @@ class Recorder:
                 "stop_reason": reason, "stop_time_ns": time.time_ns(), "out": str(self.out)}
 
 
+def add_record_args(parser: argparse.ArgumentParser) -> None:
+    """The arguments of `mosquito record` and `python -m logs.recorder`."""
+    from agent.transport import add_transport_args
+
+    parser.add_argument("--swarm", required=True, help="swarm name: records mosquito/NAME/**")
+    parser.add_argument("--out", required=True, type=Path, help="the MCAP file to write")
+    parser.add_argument("--metadata-json", type=Path, default=None, metavar="FILE",
+                        help="JSON object (scenario, seed, mode, ...) for the mosquito.run "
+                             "metadata record")
+    parser.add_argument("--flush", type=float, default=0.5, metavar="S",
+                        help="finish a chunk at least every S seconds (default 0.5)")
+    parser.add_argument("--linger", type=float, default=0.3, metavar="S",
+                        help="after SIGINT/SIGTERM, keep recording until no sample arrived for "
+                             "S seconds (default 0.3): what is in flight gets in")
+    parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    add_transport_args(parser)
+
+
 def record(args: argparse.Namespace) -> int:
     """Run the recorder until SIGINT or SIGTERM (the handler of `mosquito record`)."""
     import zenoh
 
     from agent.transport import session_from_args
 
-    wire.check_name("swarm name", args.swarm)
+    check_name("swarm name", args.swarm)
     if not 0 < args.flush <= 1.0:
         raise LogError(f"--flush {args.flush} must be in (0, 1] s: the file must be readable "
                        "up to about a second before a crash")
-    extra = layout.load_metadata_file(args.metadata_json) if args.metadata_json else None
+    extra = load_metadata_file(args.metadata_json) if args.metadata_json else None
     stop = threading.Event()
     reason = {"why": "stopped"}
 
@@ -212,7 +230,7 @@ def record(args: argparse.Namespace) -> int:
         raise
     dropped = threading.Event()
     try:
-        keys = wire.Keys(args.swarm)
+        keys = Keys(args.swarm)
         sub = session.declare_subscriber(
             keys.all(), zenoh.handlers.Callback(rec.on_sample, dropped.set))
         token = session.liveliness().declare_token(keys.alive("recorder", 0))
@@ -247,7 +265,6 @@ def _linger(rec: Recorder, quiet_s: float) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     from agent.cli import module_main
-    from logs.commands import add_record_args
 
     return module_main("python -m logs.recorder", __doc__.split("\n\n")[0], add_record_args,
                        record, "recorder", argv)

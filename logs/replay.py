@@ -1,25 +1,30 @@
 """Replay: republish a recorded run's samples over Zenoh, keeping order and relative timing.
 
 The payload bytes go out exactly as recorded; only the key changes when the run is replayed
-under another swarm name (`--swarm NEW`, rebuilt through `wire.Keys`). Messages go out in file
+under another swarm name (`--swarm NEW`, rebuilt through `agent.keys.Keys`). Messages go out in file
 order, which is the recorder's receive order, so per-key order is the recorded one. At rate R a
 message recorded dt after the first of the window goes out dt / R after the replay started: each
 waits for its own deadline on the monotonic clock, so a late message (a VM stall) does not delay
 the ones after it. `--fast` publishes as fast as Zenoh takes them (congestion control BLOCK, so
-nothing is dropped on the way out).
+nothing is dropped on the way out). `--foxglove [PORT]` also serves the replayed run to Foxglove
+through the live viewer (`logs.foxglove_live`), started as a child process.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import sys
 import threading
 import time
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
-from agent import wire
-from agent.errors import LogError
-from logs.reader import McapLog
+from agent.errors import LogError, WireError
+from agent.keys import Keys
+from logs.console import warn
+from logs.reader import McapLog, open_log
 
 
 @dataclass(frozen=True)
@@ -59,7 +64,7 @@ _BUILDERS = {
 }
 
 
-def rekey(key: str, old: wire.Keys, new: wire.Keys) -> str:
+def rekey(key: str, old: Keys, new: Keys) -> str:
     """The key of a recorded sample under another swarm name."""
     topic, args = old.parse(key)
     return _BUILDERS[topic](new, args)
@@ -121,13 +126,13 @@ def replay(log: McapLog, session, opts: ReplayOptions,
 def _key_map(log: McapLog, swarm: str | None) -> dict[str, str]:
     """recorded key -> key to publish on, for the msgpack channels of the run's swarm."""
     run = log.require_run()
-    old = wire.Keys(run.swarm)
-    new = wire.Keys(swarm) if swarm else old
+    old = Keys(run.swarm)
+    new = Keys(swarm) if swarm else old
     out = {}
     for ch in log.channels.values():
         try:
             out[ch.topic] = rekey(ch.topic, old, new)
-        except (wire.WireError, KeyError, ValueError):
+        except (WireError, KeyError, ValueError):
             continue  # not a key of this swarm's layout: not replayed
     if not out:
         raise LogError(f"{log.path}: no channel of swarm {run.swarm!r} to replay")
@@ -144,3 +149,46 @@ def _wait_matching(pubs, wait_s: float, stop: threading.Event) -> bool:
         if time.monotonic() >= deadline or stop.is_set():
             return False
         time.sleep(0.01)
+
+
+def replay_command(args: argparse.Namespace) -> int:
+    """The handler of `mosquito replay`: replay until the end (or SIGINT), print the counts."""
+    import signal
+
+    from agent.transport import session_from_args
+
+    opts = ReplayOptions(rate=None if args.fast else args.rate, start_s=args.start,
+                         end_s=args.end, loop=args.loop, swarm=args.swarm, wait_s=args.wait,
+                         linger_s=args.linger)
+    log = open_log(args.path)
+    warn(log.warnings)
+    log.require_run()
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    session = session_from_args(args)
+    viewer = None
+    try:
+        if args.foxglove is not None:  # the live view of the replayed run
+            from agent.config import scenario_from_dict
+            from simulator.viewer import spawn_viewer, wait_viewer
+
+            run = log.run
+            scenario = scenario_from_dict(run.scenario) if run.scenario else None
+            viewer = spawn_viewer(args.swarm or run.swarm, args.connect, args.foxglove,
+                                  scenario=scenario)
+            wait_viewer(session, args.swarm or run.swarm, proc=viewer)
+            print(f"mosquito replay: Foxglove live view on ws://127.0.0.1:{args.foxglove}",
+                  file=sys.stderr, flush=True)
+        stats = replay(log, session, opts, stop)
+    finally:
+        if viewer is not None:
+            from simulator.viewer import stop_viewer
+
+            stop_viewer(viewer)
+        session.close()
+    if not stats["matched"]:
+        print(f"mosquito replay: warning: no subscriber matched within {args.wait} s",
+              file=sys.stderr)
+    print(json.dumps(stats), flush=True)
+    return 0

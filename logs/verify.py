@@ -19,58 +19,34 @@ the log records only by arrival time. Nothing here reads a clock or a network.
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
 import os
 import struct
 from collections import defaultdict
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from agent import wire
-from agent.config import scenario_from_dict
-from agent.errors import ConfigError, LogError
-from logs import layout
-from logs.reader import McapLog
+from agent.errors import LogError
+from agent.messages import Command, PoseCell
+from logs.console import emit, warn
+from logs.metadata import version_warnings
+from logs.reader import McapLog, open_log
+from logs.run import Run, Sample
 
 MAX_REPORTED = 20
+#: the wire topics verify decodes
+VERIFIED = ("pose", "clock", "cmd", "event")
 
 
-@dataclass
-class RunLog:
-    """The decoded samples verify needs, indexed."""
-
-    poses: dict[tuple[int, int, int], tuple[str, wire.PoseCell]] = field(default_factory=dict)
-    bodies: dict[tuple[int, int, int], Any] = field(default_factory=dict)
-    """the same cells as `agent.controller.Bodies`, converted once (a cell feeds ~9 agents)"""
-    clocks: dict[int, wire.Clock] = field(default_factory=dict)
-    cmds: dict[int, list[tuple[str, wire.Command]]] = field(default_factory=dict)
-    events: list[wire.Event] = field(default_factory=list)
-    undecodable: int = 0
-
-
-def load_run(log: McapLog) -> RunLog:
-    """Decode the pose cells, clocks, commands and events of a log."""
+def cell_bodies(run: Run) -> dict[tuple[int, int, int], Any]:
+    """The recorded pose cells as `agent.controller.Bodies`, converted once (a cell feeds ~9
+    agents)."""
     from agent.controller import Bodies
 
-    out = RunLog()
-    drops = wire.DropCounter()
-    for topic, _args, msg in log.wire_messages(("pose", "clock", "cmd", "event")):
-        m = drops.decode_or_count(topic, msg.data)
-        if m is None:
-            continue
-        if topic == "pose":
-            out.poses[(m.cell[0], m.cell[1], m.tick)] = (msg.topic, m)
-            out.bodies[(m.cell[0], m.cell[1], m.tick)] = Bodies.merge([m])
-        elif topic == "clock":
-            out.clocks[m.tick] = m
-        elif topic == "cmd":
-            out.cmds.setdefault(m.id, []).append((msg.topic, m))
-        else:
-            out.events.append(m)
-    out.undecodable = drops.total
-    return out
+    return {k: Bodies.merge([s.msg]) for k, s in run.pose_cells.items()}
 
 
 def _bits(x: float) -> bytes:
@@ -92,7 +68,7 @@ class _Params:
     def __init__(self, scenario) -> None:
         self.scenario, self.cache = scenario, {}
 
-    def get(self, cmd: wire.Command):
+    def get(self, cmd: Command):
         from agent.live import law_params_for
 
         key = (cmd.h_des, tuple(sorted(cmd.gains.items())))
@@ -101,19 +77,20 @@ class _Params:
         return self.cache[key]
 
 
-def check_agent(gid: int, cmds: list[tuple[str, wire.Command]], run: RunLog, scenario
+def check_agent(gid: int, cmds: list[Sample], run: Run, bodies: dict, scenario
                 ) -> dict[str, Any]:
-    """Re-decide every command of guardian `gid`; counts, mismatches and, for each mismatched
-    command, the acceleration decide gives (the world check may need it)."""
+    """Re-decide every command of guardian `gid` (`bodies`: `cell_bodies(run)`); counts,
+    mismatches and, for each mismatched command, the acceleration decide gives (the world check
+    may need it)."""
     from agent.controller import MemoryState, decide
 
     params = _Params(scenario)
     checked, unverifiable, mismatches, recomputed = 0, 0, [], {}
     prev: tuple[int, frozenset[int], tuple] | None = None  # (tick, known after it, inputs)
-    for key, cmd in cmds:
+    for key, _, cmd in cmds:
         cells, missing = [], False
         for cx, cy, tick in cmd.inputs:
-            hit = run.bodies.get((cx, cy, tick))
+            hit = bodies.get((cx, cy, tick))
             if hit is not None:
                 cells.append(hit)
             elif (clock := run.clocks.get(tick)) is None or (cx, cy) in clock.cells:
@@ -158,7 +135,7 @@ def _merge(parts: list):
                   np.concatenate([b.pos for b in parts]), np.concatenate([b.vel for b in parts]))
 
 
-def _compare_cells(model, recorded: list[tuple[str, wire.PoseCell]], k: int,
+def _compare_cells(model, recorded: list[tuple[str, PoseCell]], k: int,
                    held: dict | None = None) -> list[dict]:
     cells = model.cells()
     if held:  # bodies a freeze fault held (agent.faults): published at their held pose
@@ -182,7 +159,7 @@ def _compare_cells(model, recorded: list[tuple[str, wire.PoseCell]], k: int,
     return out
 
 
-def check_world(run: RunLog, scenario, seed: int,
+def check_world(run: Run, scenario, seed: int,
                 recomputed: dict[tuple[int, int], tuple[float, float]] | None = None
                 ) -> dict[str, Any]:
     """Re-integrate the world from the recorded commands; compare every recorded pose cell.
@@ -199,16 +176,16 @@ def check_world(run: RunLog, scenario, seed: int,
     from simulator.model import WorldModel
 
     recomputed = recomputed or {}
-    by_tick: dict[int, dict[int, wire.Command]] = defaultdict(dict)
-    for cmds in run.cmds.values():
-        for _, c in cmds:
+    by_tick: dict[int, dict[int, Command]] = defaultdict(dict)
+    for cmds in run.commands_by_guardian.values():
+        for _, _, c in cmds:
             by_tick[c.tick].setdefault(c.id, c)  # the first one the world heard
     lost_at: dict[int, set[int]] = defaultdict(set)
     for ev in run.events:
         if ev.kind == "agent_lost" and isinstance(ev.data.get("guardian"), int):
             lost_at[ev.tick].add(ev.data["guardian"])
-    recorded: dict[int, list[tuple[str, wire.PoseCell]]] = defaultdict(list)
-    for (_, _, tick), (key, pc) in run.poses.items():
+    recorded: dict[int, list[tuple[str, PoseCell]]] = defaultdict(list)
+    for (_, _, tick), (key, _, pc) in run.pose_cells.items():
         if pc.src == "world":
             recorded[tick].append((key, pc))
     last = max(recorded, default=-1)
@@ -257,16 +234,16 @@ def check_world(run: RunLog, scenario, seed: int,
 # ---- the whole check ------------------------------------------------------------------------
 
 
-def _run_facts(log: McapLog, run: RunLog) -> tuple[Any, int | None, str | None, list[str]]:
-    info = log.require_run()
-    warnings = layout.version_warnings(info)
+def _run_facts(run: Run) -> tuple[Any, int | None, str | None, list[str]]:
+    info = run.info
+    warnings = version_warnings(info)
     if info.scenario is None:
-        raise LogError(f"{log.path}: the run metadata holds no scenario; verify needs the "
+        raise LogError(f"{run.path}: the run metadata holds no scenario; verify needs the "
                        "scenario the run used (record through `mosquito run --record`)")
-    try:
-        scenario = scenario_from_dict(info.scenario)
-    except ConfigError as exc:
-        raise LogError(f"{log.path}: the recorded scenario does not load here ({exc})") from None
+    if run.scenario is None:
+        raise LogError(f"{run.path}: the recorded scenario does not load here "
+                       f"({run.scenario_error})")
+    scenario = run.scenario
     seed, mode = info.seed, info.mode
     start = next((e for e in run.events if e.kind == "run_start"), None)
     if start is not None:
@@ -280,17 +257,20 @@ _STATE: dict[str, Any] = {}
 
 
 def _agent_job(gids: list[int]) -> list[tuple[int, dict]]:
-    run, scenario = _STATE["run"], _STATE["scenario"]
-    return [(g, check_agent(g, run.cmds[g], run, scenario)) for g in gids]
+    run, bodies, scenario = _STATE["run"], _STATE["bodies"], _STATE["scenario"]
+    return [(g, check_agent(g, run.commands_by_guardian[g], run, bodies, scenario))
+            for g in gids]
 
 
-def _check_agents(run: RunLog, scenario, jobs: int) -> list[dict]:
-    gids = sorted(run.cmds)
+def _check_agents(run: Run, scenario, jobs: int) -> list[dict]:
+    cmds = run.commands_by_guardian
+    gids = sorted(cmds)
+    bodies = cell_bodies(run)
     if jobs <= 1 or len(gids) < 2:
-        return [check_agent(g, run.cmds[g], run, scenario) for g in gids]
+        return [check_agent(g, cmds[g], run, bodies, scenario) for g in gids]
     import multiprocessing as mp
 
-    _STATE.update(run=run, scenario=scenario)  # inherited by the forked workers
+    _STATE.update(run=run, bodies=bodies, scenario=scenario)  # inherited by the forked workers
     try:
         with mp.get_context("fork").Pool(jobs) as pool:
             parts = pool.map(_agent_job, [gids[i::jobs] for i in range(jobs)])
@@ -305,11 +285,12 @@ def verify(log: McapLog, jobs: int = 1) -> dict[str, Any]:
 
     jobs: worker processes for the agents; 0 = one per core (up to 4) for a log of more than
     5,000 commands, else 1."""
-    run = load_run(log)
-    scenario, seed, mode, warnings = _run_facts(log, run)
+    run = Run(log)
+    run.load(*VERIFIED)  # one pass over the file
+    scenario, seed, mode, warnings = _run_facts(run)
     cores = os.cpu_count() or 1
     if jobs <= 0:
-        jobs = min(4, cores) if sum(len(c) for c in run.cmds.values()) > 5000 else 1
+        jobs = min(4, cores) if len(run.samples("cmd")) > 5000 else 1
     jobs = max(1, min(jobs, cores))
     agents = _check_agents(run, scenario, jobs)
     cmd_mismatches = [m for a in agents for m in a["mismatches"]]
@@ -323,7 +304,7 @@ def verify(log: McapLog, jobs: int = 1) -> dict[str, Any]:
         "agents": len(agents),
         "poses_checked": 0,
         "pose_mismatches": 0,
-        "undecodable_samples": run.undecodable,
+        "undecodable_samples": run.undecodable(VERIFIED),
         "warnings": list(warnings),
     }
     pose_mismatches: list[dict] = []
@@ -379,3 +360,14 @@ def _short(x: Any) -> str:
         return repr(x) if math.isfinite(x) else str(x)
     text = repr(x)
     return text if len(text) <= 120 else text[:117] + "..."
+
+
+def verify_command(args: argparse.Namespace) -> int:
+    """The handler of `mosquito verify`: exit 0 if bit for bit, 1 on a mismatch or if nothing
+    could be checked."""
+    log = open_log(args.path)
+    warn(log.warnings)
+    report = verify(log, jobs=args.jobs)
+    warn(report["warnings"])
+    emit(json.dumps(report, indent=1) if args.json else format_report(report))
+    return 0 if report["ok"] else 1

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from agent import wire
+from agent.keys import Keys
 from agent.transport import make_config
 from logs.recorder import Recorder
 from tests.logs.publisher import messages
@@ -31,7 +31,7 @@ class Hub:
     def count(self, swarm: str) -> None:
         """Count every sample of `swarm` the router sees (proof that it took them)."""
         self.subs.append(self.session.declare_subscriber(
-            wire.Keys(swarm).all(), lambda s: self.seen.update([str(s.key_expr)])))
+            Keys(swarm).all(), lambda s: self.seen.update([str(s.key_expr)])))
 
     def alive(self, key: str) -> bool:
         return any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0))
@@ -90,7 +90,7 @@ def synthetic_log(path: Path, swarm: str, ticks: int = 50, publishers: int = 3,
                   dt_ns: int = 20_000_000, metadata: dict | None = None) -> list[tuple]:
     """Write a log with the publisher module's traffic, one tick every dt_ns of log time; return
     the (key, log_time, payload) it holds, in order."""
-    keys = wire.Keys(swarm)
+    keys = Keys(swarm)
     rec = Recorder(path, swarm, metadata or {"mode": "realtime"})
     t0 = 1_700_000_000_000_000_000
     out = []

@@ -15,12 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from agent import wire
+from agent.cells import cell_of
 from agent.config import load_scenario
+from agent.keys import Keys
+from agent.messages import INTRUDER_ID, Clock, Command, Event, Param, PoseCell, Status, encode
 from agent.perception import Kind, Phase
 from logs.recorder import Recorder
 
-INTRUDER = 1000
+INTRUDER = INTRUDER_ID
 T0_NS = 1_700_000_000_000_000_000
 
 
@@ -48,7 +50,7 @@ def synthetic_run(path: Path, swarm: str, n: int = 4, ticks: int = 300,
     dt, rho_p, rho_a = scenario.timing.dt, scenario.perception.rho_p, scenario.perception.rho_a
     hold = scenario.timing.capture_hold_s
     size = scenario.cell_size
-    keys = wire.Keys(swarm)
+    keys = Keys(swarm)
     rec = Recorder(path, swarm, {"scenario": scenario.to_dict(), "seed": 1, "mode": "lockstep"},
                    flush_s=0.5, chunk_size=chunk_size)
     truth = Truth(swarm, ticks, dt)
@@ -66,7 +68,7 @@ def synthetic_run(path: Path, swarm: str, n: int = 4, ticks: int = 300,
     def push(key: str, msg) -> None:
         nonlocal now
         now += 1000
-        rec.push(key, wire.encode(msg), now)
+        rec.push(key, encode(msg), now)
 
     for k in range(ticks):
         t = k * dt
@@ -85,41 +87,41 @@ def synthetic_run(path: Path, swarm: str, n: int = 4, ticks: int = 300,
         truth.pos[k] = {i: (float(allpos[j, 0]), float(allpos[j, 1])) for j, i in enumerate(ids)}
         cells: dict[tuple[int, int], list[int]] = {}
         for j in range(len(ids)):
-            cells.setdefault(wire.cell_of(allpos[j], size), []).append(j)
+            cells.setdefault(cell_of(allpos[j], size), []).append(j)
         for cell, js in sorted(cells.items()):
-            push(keys.pose(*cell), wire.PoseCell.build(
+            push(keys.pose(*cell), PoseCell.build(
                 "world", k, t, cell, [ids[j] for j in js], [kinds[j] for j in js],
                 allpos[js], allvel[js], stamp=now))
         truth.log_time[k] = now
-        push(keys.clock(), wire.Clock("world", k, t, tuple(sorted(cells)), tuple(range(n)),
+        push(keys.clock(), Clock("world", k, t, tuple(sorted(cells)), tuple(range(n)),
                                       stamp=now))
         # the guardians decide (phase after this tick)
         d = np.linalg.norm(pos - p_int, axis=1)
         if pursuer is None and d.min() <= rho_p:
             pursuer = int(np.argmin(d))
             truth.pursuit_tick, truth.pursuer = k, pursuer
-            push(keys.event("pursuit_start"), wire.Event("pursuit_start", k, t, "world",
+            push(keys.event("pursuit_start"), Event("pursuit_start", k, t, "world",
                                                          {"id": pursuer, "target": INTRUDER}))
         if pursuer is not None and not captured:
             held += dt
             if held >= hold - 1e-9:
                 captured = True
                 truth.capture_tick = k
-                push(keys.event("capture"), wire.Event(
+                push(keys.event("capture"), Event(
                     "capture", k, t, "world", {"id": pursuer, "target": INTRUDER,
                                                "hold_s": hold, "rho_a": rho_a}))
         if h_des_change is not None and k == h_des_change[0]:  # an operator's live change
-            push(keys.param("h_des"), wire.Param("h_des", h_des_change[1], 1, stamp=now))
+            push(keys.param("h_des"), Param("h_des", h_des_change[1], 1, stamp=now))
         for i in range(n):
             ph = Phase.PURSUIT if i == pursuer else Phase.SWARMING
             tgt = INTRUDER if i == pursuer else None
             # guardian i applies the change from tick P + 1 + i (they do not all hear it at once)
             seq = int(h_des_change is not None and k >= h_des_change[0] + 1 + i)
-            push(keys.cmd(i), wire.Command(i, k, t, (0.0, 0.0), int(ph), tgt, (), (), None, seq,
+            push(keys.cmd(i), Command(i, k, t, (0.0, 0.0), int(ph), tgt, (), (), None, seq,
                                            h_des_change[1] if seq else h_des, stamp=now))
             if ph != phases[i] or k % 25 == 0:
                 phases[i] = ph
-                push(keys.status(i), wire.Status(i, k, int(ph), tgt, (), {"received": k},
+                push(keys.status(i), Status(i, k, int(ph), tgt, (), {"received": k},
                                                  stamp=now))
     rec.close("synthetic")
     return truth
@@ -193,7 +195,7 @@ def start_swarm(procs, router, ep: str, swarm: str, out: Path, scenario: str = "
 
     from agent.config import load_scenario
 
-    keys = wire.Keys(swarm)
+    keys = Keys(swarm)
     sc = load_scenario(scenario, {"swarm.n": n, "timing.duration_s": duration})
     meta = out.with_suffix(".json")
     meta.write_text(json.dumps({"scenario": sc.to_dict(), "seed": seed, "mode": "lockstep"}))

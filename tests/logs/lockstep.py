@@ -11,10 +11,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from agent import wire
+from agent.cells import cells_for_disk
 from agent.config import Scenario
 from agent.controller import Bodies, MemoryState, decide
+from agent.keys import Keys
 from agent.live import law_params_for
+from agent.messages import Clock, Command, Event, Status, encode
 from agent.perception import Phase
 from logs.recorder import Recorder
 
@@ -24,7 +26,7 @@ def simulate_log(path: Path, scenario: Scenario, seed: int, swarm: str, ticks: i
     """Write a lockstep run of `ticks` ticks (default: the scenario's); return its summary."""
     from simulator.model import TruthEvent, WorldModel
 
-    keys = wire.Keys(swarm)
+    keys = Keys(swarm)
     n = scenario.swarm.n
     ticks = scenario.ticks if ticks is None else ticks
     meta = {"scenario": scenario.to_dict(), "seed": seed, "mode": "lockstep", "agents": n}
@@ -33,10 +35,10 @@ def simulate_log(path: Path, scenario: Scenario, seed: int, swarm: str, ticks: i
 
     def put(key: str, msg) -> None:
         t_ns[0] += 100_000
-        rec.push(key, wire.encode(msg), t_ns[0])
+        rec.push(key, encode(msg), t_ns[0])
 
     def event(ev: TruthEvent) -> None:
-        put(keys.event(ev.kind), wire.Event(kind=ev.kind, tick=ev.tick, t=ev.t, src="world",
+        put(keys.event(ev.kind), Event(kind=ev.kind, tick=ev.tick, t=ev.t, src="world",
                                             data=ev.data, stamp=t_ns[0]))
 
     model = WorldModel(scenario, seed)
@@ -50,18 +52,18 @@ def simulate_log(path: Path, scenario: Scenario, seed: int, swarm: str, ticks: i
         cells = {c.cell: c for c in model.cells()}
         for cell, pc in cells.items():
             put(keys.pose(*cell), pc)
-        put(keys.clock(), wire.Clock(src="world", tick=k, t=model.t, cells=tuple(sorted(cells)),
+        put(keys.clock(), Clock(src="world", tick=k, t=model.t, cells=tuple(sorted(cells)),
                                      live=tuple(range(n)), stamp=t_ns[0]))
         cmds = {}
         for g in range(n):
             own = next(pc for pc in cells.values() if g in pc.ids)
             pos = own.positions[own.ids.index(g)]
-            needed = (set(wire.cells_for_disk(pos, scenario.sense_range, scenario.cell_size))
+            needed = (set(cells_for_disk(pos, scenario.sense_range, scenario.cell_size))
                       & set(cells)) | {own.cell}
             used = [cells[c] for c in sorted(needed)]
             before = memory[g]
             d = decide(g, Bodies.merge(used), before, scenario, law)
-            cmds[g] = wire.Command(
+            cmds[g] = Command(
                 id=g, tick=k, t=model.t, acc=(float(d.acc[0]), float(d.acc[1])),
                 phase=int(d.phase), target=d.state.target,
                 inputs=tuple((pc.cell[0], pc.cell[1], pc.tick) for pc in used),
@@ -69,7 +71,7 @@ def simulate_log(path: Path, scenario: Scenario, seed: int, swarm: str, ticks: i
                 h_des=scenario.gains.h_des, stamp=t_ns[0])
             put(keys.cmd(g), cmds[g])
             if d.phase != Phase.SWARMING and before.target is None or k % 25 == 0:
-                put(keys.status(g), wire.Status(id=g, tick=k, phase=int(d.phase),
+                put(keys.status(g), Status(id=g, tick=k, phase=int(d.phase),
                                                 target=d.state.target, cells=tuple(sorted(needed)),
                                                 counters={"received": k, "dropped": 0},
                                                 stamp=t_ns[0]))

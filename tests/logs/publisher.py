@@ -23,23 +23,24 @@ import time
 import numpy as np
 import zenoh
 
-from agent import wire
+from agent.keys import Keys
+from agent.messages import Command, PoseCell, Status, encode
 from agent.transport import add_transport_args, session_from_args
 
 
-def messages(gid: int, tick: int, keys: wire.Keys) -> list[tuple[str, bytes]]:
+def messages(gid: int, tick: int, keys: Keys) -> list[tuple[str, bytes]]:
     """One tick's worth of this publisher's traffic: a pose cell, a command, a clock."""
     rng = np.random.default_rng(tick * 1000 + gid)
     pos, vel = rng.normal(size=(2, 2)), rng.normal(size=(2, 2))
     cell = (gid, tick % 2)
-    out = [(keys.pose(*cell), wire.encode(wire.PoseCell.build(
+    out = [(keys.pose(*cell), encode(PoseCell.build(
         "world", tick, tick * 0.02, cell, [gid, 1000], [0, 1], pos, vel)))]
-    out.append((keys.cmd(gid), wire.encode(wire.Command(
+    out.append((keys.cmd(gid), encode(Command(
         id=gid, tick=tick, t=tick * 0.02, acc=(float(pos[0, 0]), float(pos[0, 1])), phase=0,
         target=None, inputs=((cell[0], cell[1], tick),), known_in=(), target_in=None,
         param_seq=0, h_des=None))))
     if tick % 10 == 0:
-        out.append((keys.status(gid), wire.encode(wire.Status(
+        out.append((keys.status(gid), encode(Status(
             id=gid, tick=tick, phase=0, target=None, cells=(cell,), counters={"received": tick}))))
     return out
 
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = {"now": False}
     signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
-    keys = wire.Keys(args.swarm)
+    keys = Keys(args.swarm)
     session = session_from_args(args)
     sent: dict[str, int] = {}
     try:

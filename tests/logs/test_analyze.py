@@ -9,7 +9,8 @@ import pytest
 
 from logs.analyze import analyze
 from logs.reader import open_log
-from logs.series import load_series
+from logs.run import Run
+from logs.series import speeds
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +29,7 @@ def test_capture_and_closest_approach_agree_with_run_end(recorded_run, analysis)
     c = analysis["closest_approach"]
     # the poses are states 0..199; run_end also saw state 200: its minima can only be lower,
     # by at most what the intruder moves in a tick relative to a guardian
-    sc = load_series(open_log(recorded_run.path)).scenario
+    sc = Run(open_log(recorded_run.path)).scenario
     step = (sc.v_t + 2.0 * sc.vehicle.u_max) * sc.timing.dt
     assert end["closest_approach_m"] - 1e-12 <= c["closest_m"] <= end["closest_approach_m"] + step
     assert end["closest_to_origin_m"] - 1e-12 <= c["to_origin_m"] <= (
@@ -50,8 +51,8 @@ def test_pursuit_speeds_rates_latency_and_drops(recorded_run, analysis):
 
     sp = analysis["speeds"]
     assert set(sp["per_guardian"]) == {"0", "1", "2", "3"}
-    s = load_series(open_log(recorded_run.path))
-    v_r, v_t = s.speeds()
+    s = Run(open_log(recorded_run.path)).tracks
+    v_r, v_t = speeds(s)
     speed = np.linalg.norm(s.vel[:, s.guardians], axis=-1)
     assert np.allclose(v_r ** 2 + v_t ** 2, speed ** 2)  # the split is orthogonal
     assert len(sp["series"]["t"]) == 200

@@ -12,7 +12,7 @@ from PIL import Image
 
 from agent.errors import LogError
 from agent.perception import Phase
-from logs.animate import _limits, _track, animate
+from logs.animate import _limits, _picture, animate
 from logs.foxglove import INTRUDER_COLOUR, PHASE_COLOURS
 from tests.logs.foxglove_runs import INTRUDER, synthetic_run
 from tests.support import ROOT
@@ -49,8 +49,8 @@ def test_gif_frames_show_the_run(run, tmp_path):
     assert s.frames == int(duration * 10) + 1
     gif = Image.open(out)
     assert gif.n_frames == s.frames and gif.size == (SIZE, SIZE)
-    tr, scenario = _track(path)
-    lim = _limits(tr, scenario.perception.rho_a)
+    pic, scenario = _picture(path)
+    lim = _limits(pic.tracks, scenario.perception.rho_a)
     j = s.frames - 1  # the last frame: t = 4.9 s, after pursuit started at tick 78
     gif.seek(j)
     img = np.asarray(gif.convert("RGB"))

@@ -15,8 +15,9 @@ import sys
 import pytest
 from mcap.writer import Writer
 
-from agent import wire
 from agent.errors import LogError
+from agent.keys import Keys
+from agent.messages import SCHEMA_VERSION, Param, decode, encode
 from agent.perception import Phase
 from logs.foxglove import PHASE_COLOURS
 from logs.foxglove_export import export
@@ -191,7 +192,7 @@ def test_future_schema_version(tmp_path):
         w = Writer(f)
         w.start(profile="", library="mosquito-swarm/9.0")
         w.add_metadata("mosquito.run", {"swarm": "fut",
-                                        "schema_version": str(wire.SCHEMA_VERSION + 1)})
+                                        "schema_version": str(SCHEMA_VERSION + 1)})
         sid = w.register_schema("mosquito.clock", "jsonschema", b"{}")
         cid = w.register_channel("mosquito/fut/clock", "msgpack", sid)
         w.add_message(cid, 1, b"\x80", 1)
@@ -261,9 +262,9 @@ def test_a_refused_h_des_change_is_not_shown(tmp_path):
         open_log(src).metadata["mosquito.run"]["scenario"])})
     for m in open_log(src).messages():
         rec.push(m.topic, m.data, m.log_time)
-        if m.topic.endswith("/clock") and wire.decode("clock", m.data).tick == 10:
-            rec.push(wire.Keys("fox-refused").param("h_des"),
-                     wire.encode(wire.Param("h_des", 5.0, 1)), m.log_time + 1)
+        if m.topic.endswith("/clock") and decode("clock", m.data).tick == 10:
+            rec.push(Keys("fox-refused").param("h_des"),
+                     encode(Param("h_des", 5.0, 1)), m.log_time + 1)
     rec.close()
     export(out, tmp_path / "out.mcap")
     msgs, _, _ = read_export(tmp_path / "out.mcap")

@@ -23,11 +23,12 @@ import pytest
 from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
-from agent import wire
-from agent.transport import free_tcp_port, make_config, open_session
+from agent.keys import Keys
+from agent.messages import decode
+from agent.transport import free_tcp_port, make_config, open_session, viewer_qos, viewer_zid
 from logs.foxglove_export import export
-from logs.foxglove_live import viewer_command, viewer_qos, viewer_zid
 from logs.reader import open_log
+from simulator.viewer import viewer_command
 from tests.logs.foxglove_runs import entity, meta_of, read_export, start_swarm, wait_token
 from tests.support import ROOT, Procs, endpoint, unique_swarm
 
@@ -123,7 +124,7 @@ def _run(tmp, name: str, with_viewer: bool) -> dict:
             # --rate 200: scenes at about every tick, so the stuck client's socket fills
             v = procs.start([*viewer_command(swarm, [ep], port, scenario="static")[2:],
                              "--rate", "200"], stdout=None, stderr=None)
-            wait_token(router, wire.Keys(swarm).alive("viewer", 0), 30, "the viewer", v)
+            wait_token(router, Keys(swarm).alive("viewer", 0), 30, "the viewer", v)
             reader = Client(port, ("/scene", "/events"))
             stuck = Client(port, ("/scene", "/tf", "/swarm"), read=False)
             clients.extend([reader, stuck])
@@ -176,7 +177,7 @@ def _world_poses(path) -> dict[int, dict[int, tuple[float, float]]]:
     """tick -> body -> recorded position, from the recording."""
     out: dict[int, dict[int, tuple[float, float]]] = {}
     for topic, _, m in open_log(path).wire_messages(topics=["pose"]):
-        cell = wire.decode(topic, m.data)
+        cell = decode(topic, m.data)
         for i, (x, y) in zip(cell.ids, cell.positions.tolist(), strict=True):
             out.setdefault(cell.tick, {})[i] = (x, y)
     return out
@@ -197,7 +198,7 @@ def test_export_of_a_recorded_run(runs, tmp_path):
     msgs, _, _ = read_export(tmp_path / "fox.mcap")
     pose_log_time = {}
     for topic, _, m in open_log(a["out"]).wire_messages(topics=["pose"]):
-        t = wire.decode(topic, m.data).tick
+        t = decode(topic, m.data).tick
         pose_log_time[t] = max(pose_log_time.get(t, 0), m.log_time)
     first_pursuit = None
     for log_time, scene in msgs["/scene"]:
@@ -225,8 +226,8 @@ def test_live_client_sees_the_worlds_poses(runs):
     assert client.subprotocol == "foxglove.sdk.v1"
     assert client.channels["/scene"]["schemaName"] == "foxglove.SceneUpdate"
     assert client.channels["/scene"]["encoding"] == "protobuf"
-    decode = client.decoder("/scene")
-    scenes = [decode(data) for _, data in client.received["/scene"]]
+    decode_scene = client.decoder("/scene")
+    scenes = [decode_scene(data) for _, data in client.received["/scene"]]
     assert len(scenes) >= 5
     poses = _world_poses(a["out"])
     for scene in scenes:
@@ -248,7 +249,7 @@ def test_a_client_that_never_reads_changes_no_command(runs):
     def commands(path):
         out = {}
         for topic, _args, m in open_log(path).wire_messages(topics=["cmd"]):
-            c = wire.decode(topic, m.data)
+            c = decode(topic, m.data)
             out[(c.id, c.tick)] = (c.acc, c.phase, c.target, c.inputs, c.known_in, c.h_des)
         return out
 

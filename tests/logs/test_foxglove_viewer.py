@@ -9,47 +9,47 @@ import sys
 import numpy as np
 import pytest
 
-from agent import wire
 from agent.config import load_scenario
 from agent.errors import TransportError
-from agent.transport import free_tcp_port, make_config, open_session
-from logs.foxglove_live import (
-    DEFAULT_PORT,
-    Conflater,
-    add_foxglove_arg,
-    spawn_viewer,
-    stop_viewer,
+from agent.keys import Keys
+from agent.messages import Clock, Command, Event, PoseCell, decode, encode
+from agent.transport import (
+    VIEWER_PORT,
+    free_tcp_port,
+    make_config,
+    open_session,
     viewer_qos,
     viewer_zid,
-    wait_viewer,
 )
+from logs.foxglove_live import Conflater
+from simulator.viewer import add_foxglove_arg, spawn_viewer, stop_viewer, wait_viewer
 from tests.support import ROOT, endpoint
 
-KEYS = wire.Keys("conf")
+KEYS = Keys("conf")
 
 
 def _tick(k: int, cells=((0, 0), (1, 0))) -> list[tuple[str, str, bytes, int]]:
     out = []
     for c in cells:
-        msg = wire.PoseCell.build("world", k, k * 0.02, c, [c[0]], [0], np.zeros((1, 2)),
+        msg = PoseCell.build("world", k, k * 0.02, c, [c[0]], [0], np.zeros((1, 2)),
                                   np.zeros((1, 2)))
-        out.append(("pose", KEYS.pose(*c), wire.encode(msg), k))
-    out.append(("clock", KEYS.clock(), wire.encode(wire.Clock("world", k, k * 0.02, cells)), k))
+        out.append(("pose", KEYS.pose(*c), encode(msg), k))
+    out.append(("clock", KEYS.clock(), encode(Clock("world", k, k * 0.02, cells)), k))
     for i in range(2):
-        cmd = wire.Command(i, k, k * 0.02, (0.0, 0.0), 0, None, (), (), None, 0, None)
-        out.append(("cmd", KEYS.cmd(i), wire.encode(cmd), k))
+        cmd = Command(i, k, k * 0.02, (0.0, 0.0), 0, None, (), (), None, 0, None)
+        out.append(("cmd", KEYS.cmd(i), encode(cmd), k))
     return out
 
 
 def _ticks(items) -> set[tuple[str, int]]:
-    return {(topic, wire.decode(topic, p).tick) for topic, _, p, _ in items}
+    return {(topic, decode(topic, p).tick) for topic, _, p, _ in items}
 
 
 def test_conflation_keeps_newest_tick_trail_ticks_and_every_event():
     c = Conflater(trail_step_s=0.1)  # a trail point every 5 ticks of 0.02 s
     batch = [item for k in range(12) for item in _tick(k)]
-    ev = wire.Event("capture", 7, 0.14, "world", {"guardian": 0})
-    batch.insert(20, ("event", KEYS.event("capture"), wire.encode(ev), 7))
+    ev = Event("capture", 7, 0.14, "world", {"guardian": 0})
+    batch.insert(20, ("event", KEYS.event("capture"), encode(ev), 7))
     out = c.select(batch)
     poses = {k for topic, k in _ticks(out) if topic == "pose"}
     assert poses == {0, 5, 10, 11}  # trail ticks and the newest
@@ -76,7 +76,7 @@ def test_add_foxglove_arg():
     p = argparse.ArgumentParser()
     add_foxglove_arg(p)
     assert p.parse_args([]).foxglove is None
-    assert p.parse_args(["--foxglove"]).foxglove == DEFAULT_PORT
+    assert p.parse_args(["--foxglove"]).foxglove == VIEWER_PORT
     assert p.parse_args(["--foxglove", "9000"]).foxglove == 9000
     with pytest.raises(SystemExit):
         p.parse_args(["--foxglove", "70000"])

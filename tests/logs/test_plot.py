@@ -35,7 +35,7 @@ def test_panels_hold_the_run(recorded_run, tmp_path, monkeypatch):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from logs.series import load_series
+    from logs.run import Run
 
     figs = []
     monkeypatch.setattr(plt, "close", lambda fig=None: figs.append(fig))
@@ -43,7 +43,7 @@ def test_panels_hold_the_run(recorded_run, tmp_path, monkeypatch):
     plot_run(log, tmp_path / "p.png", tail_s=5.0, at_s=2.0)
     fig = figs[-1]
     a, b, c = fig.axes[:3]
-    s = load_series(log)
+    s = Run(log).tracks
     k = int(np.searchsorted(s.t, 2.0))
     tails = [ln for ln in a.get_lines() if len(ln.get_xdata()) > 1]
     assert len(tails) == 5  # 4 guardians and the intruder

@@ -12,7 +12,8 @@ import msgpack
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
-from agent import wire
+from agent.keys import Keys
+from agent.messages import Clock, decode, encode
 from logs import layout
 from logs.reader import open_log, recorder_summary
 from logs.recorder import Recorder, stamp_of
@@ -21,8 +22,8 @@ from tests.support import wait_for
 
 
 def test_stamp_is_read_from_the_tail_and_malformed_payloads_have_none():
-    msg = wire.Clock(src="world", tick=3, t=0.06, cells=((0, 0),), stamp=1_234_567_890_123)
-    assert stamp_of(wire.encode(msg)) == 1_234_567_890_123
+    msg = Clock(src="world", tick=3, t=0.06, cells=((0, 0),), stamp=1_234_567_890_123)
+    assert stamp_of(encode(msg)) == 1_234_567_890_123
     small = msgpack.packb({"v": 1, "stamp": 77, "x": 1})  # stamp not last, fits in a fixint
     assert stamp_of(small) == 77
     assert stamp_of(b"\xc1 not msgpack") is None
@@ -31,9 +32,9 @@ def test_stamp_is_read_from_the_tail_and_malformed_payloads_have_none():
 
 
 def test_in_process_recorder_keeps_bytes_order_and_counts_malformed(tmp_path, swarm):
-    keys = wire.Keys(swarm)
+    keys = Keys(swarm)
     rec = Recorder(tmp_path / "a.mcap", swarm, {"seed": 7, "scenario": {"name": "x"}})
-    good = [wire.encode(wire.Clock(src="world", tick=k, t=k * 0.02, cells=(), stamp=10 + k))
+    good = [encode(Clock(src="world", tick=k, t=k * 0.02, cells=(), stamp=10 + k))
             for k in range(100)]
     for k, data in enumerate(good):
         rec.push(keys.clock(), data, 1000 + k)
@@ -60,7 +61,7 @@ def test_in_process_recorder_keeps_bytes_order_and_counts_malformed(tmp_path, sw
 def _start_recorder(procs, hub, swarm, out, *extra):
     rec = procs.start(["logs.recorder", "--swarm", swarm, "--out", str(out),
                        "--connect", hub.endpoint, *extra])
-    hub.wait_alive(wire.Keys(swarm).alive("recorder", 0))
+    hub.wait_alive(Keys(swarm).alive("recorder", 0))
     return rec
 
 
@@ -107,7 +108,7 @@ def test_records_every_sample_of_several_publisher_processes(procs, hub, swarm, 
         if m.data.startswith(b"\xc1"):
             continue
         topic = m.topic.split("/")[2]
-        ticks[m.topic].append(wire.decode(topic, m.data).tick)
+        ticks[m.topic].append(decode(topic, m.data).tick)
         assert m.publish_time <= m.log_time + 1_000_000  # the sender's stamp, same host
     assert all(t == sorted(t) and len(set(t)) == len(t) for t in ticks.values())
 
@@ -136,8 +137,8 @@ def test_kill_9_leaves_a_file_readable_up_to_the_last_flush(procs, hub, swarm, t
     assert (killed_ns - log.end_ns) / 1e9 < 1.5
     ticks = defaultdict(list)
     for m in log.messages():
-        ticks[m.topic].append(wire.decode(m.topic.split("/")[2], m.data).tick)
-    cmd = ticks[wire.Keys(swarm).cmd(0)]
+        ticks[m.topic].append(decode(m.topic.split("/")[2], m.data).tick)
+    cmd = ticks[Keys(swarm).cmd(0)]
     assert cmd == list(range(len(cmd)))  # a gap-free prefix of what was sent
 
     with open(out, "rb") as f:  # the mcap library reads the same prefix, then hits the tear
@@ -171,7 +172,7 @@ def test_a_launched_run_is_recorded_whole(recorded_run):
     assert rec["received"] == rec["written"] == log.message_count
     per_topic: Counter[str] = Counter()
     per_cmd: Counter[str] = Counter()
-    keys = wire.Keys(log.run.swarm)
+    keys = Keys(log.run.swarm)
     for cid, ch in log.channels.items():
         topic, args = keys.parse(ch.topic)
         per_topic[topic] += log.counts[cid]

@@ -7,8 +7,8 @@ from collections import defaultdict
 
 import pytest
 
-from agent import wire
 from agent.errors import LogError
+from agent.keys import Keys
 from logs.reader import open_log
 from logs.replay import ReplayOptions, rekey
 from tests.logs.conftest import read_json_line
@@ -21,7 +21,7 @@ class Sink:
     def __init__(self, session, swarm: str) -> None:
         self.by_key: dict[str, list[bytes]] = defaultdict(list)
         self.times: list[float] = []
-        self.sub = session.declare_subscriber(wire.Keys(swarm).all(), self._on)
+        self.sub = session.declare_subscriber(Keys(swarm).all(), self._on)
 
     def _on(self, sample) -> None:
         self.by_key[str(sample.key_expr)].append(sample.payload.to_bytes())
@@ -40,7 +40,7 @@ def _recorded_by_key(path, start_ns=None, end_ns=None):
 
 
 def test_rekey_keeps_the_layout():
-    old, new = wire.Keys("a"), wire.Keys("b-2")
+    old, new = Keys("a"), Keys("b-2")
     for key in (old.pose(-3, 4), old.clock(), old.cmd(7), old.status(0), old.param("h_des"),
                 old.event("capture"), old.gs("sticks", 2)):
         out = rekey(key, old, new)
@@ -65,7 +65,7 @@ def test_fast_replay_under_a_new_swarm_gives_identical_bytes_in_order(procs, hub
     stats = read_json_line(p, "published")
     assert stats["matched"] and stats["published"] == len(recorded)
     wait_for(lambda: sink.count >= len(recorded), 30, "every replayed sample")
-    old_keys, new_keys = wire.Keys(swarm), wire.Keys(new)
+    old_keys, new_keys = Keys(swarm), Keys(new)
     expected = {rekey(k, old_keys, new_keys): v for k, v in _recorded_by_key(path).items()}
     assert dict(sink.by_key) == expected  # same bytes, same per-key order, nothing extra
 
@@ -109,7 +109,7 @@ def test_a_launched_run_replays_whole_under_another_name(procs, hub, recorded_ru
     stats = read_json_line(p, "published")
     assert stats["published"] == log.message_count
     wait_for(lambda: sink.count >= log.message_count, 30, "the whole run")
-    old = wire.Keys(log.run.swarm)
-    expected = {rekey(k, old, wire.Keys(new)): v
+    old = Keys(log.run.swarm)
+    expected = {rekey(k, old, Keys(new)): v
                 for k, v in _recorded_by_key(recorded_run.path).items()}
     assert dict(sink.by_key) == expected
