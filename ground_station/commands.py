@@ -1,6 +1,7 @@
-"""`mosquito ground-station`, `fake-motive`, `fake-arduino` and `hil`: the hardware bridge's CLI.
+"""`mosquito ground-station`, `fake-motive`, `fake-arduino` and `hil`: registration only.
 
-Imports here stay light (argparse only); each handler imports what it runs.
+The handlers are `launch.main`, `hil.fake_motive.main`, `hil.fake_arduino.main` and
+`hil.runner.main`, each imported when its command runs.
 """
 
 from __future__ import annotations
@@ -47,18 +48,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="bench check, props off: READY, arm, sticks acknowledged, then the "
                    "Arduino's failsafe after the host falls silent; no Zenoh, no flight")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    from logs.foxglove_live import add_foxglove_arg
+    from simulator.viewer import add_foxglove_arg
 
     add_foxglove_arg(p)
     add_transport_args(p)
-    p.set_defaults(handler=_ground_station)
+    p.set_defaults(handler=_launch)
 
     p = sub.add_parser(
         "fake-motive", help="stream NatNet frames from a simulated plant (no OptiTrack needed)",
         description="A NatNet 3.x/4.x server on UDP: answers the unicast connect handshake and "
         "streams the vehicles of a vehicles file, flown by fake Arduinos' PPM (--ppm-port) or by "
         "an in-process simulator run.")
-    from ground_station.fake_motive import add_args as motive_args
+    from ground_station.hil.fake_motive import add_args as motive_args
 
     motive_args(p)
     p.set_defaults(handler=_fake_motive)
@@ -67,7 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "fake-arduino", help="emulate the Arduino firmware behind a serial port or a new pty",
         description="Decode frames, check CRCs, answer status frames, emit 22.5 ms PPM frames "
         "and apply the 100 ms failsafe, in Python.")
-    from ground_station.fake_arduino import add_args as arduino_args
+    from ground_station.hil.fake_arduino import add_args as arduino_args
 
     arduino_args(p)
     p.set_defaults(handler=_fake_arduino)
@@ -99,25 +100,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_hil)
 
 
-def _ground_station(args) -> int:
-    from ground_station.station_cmd import main
+def _launch(args) -> int:
+    from ground_station.launch import main
 
     return main(args)
 
 
 def _fake_motive(args) -> int:
-    from ground_station.fake_motive import main
+    from ground_station.hil.fake_motive import main
 
     return main(args)
 
 
 def _fake_arduino(args) -> int:
-    from ground_station.fake_arduino import main
+    from ground_station.hil.fake_arduino import main
 
     return main(args)
 
 
 def _hil(args) -> int:
-    from ground_station.hil import main
+    from ground_station.hil.runner import main
 
     return main(args)

@@ -1,4 +1,4 @@
-"""The serial frame between the ground station and the Arduino Nano (issue 5), pure stdlib.
+"""The serial frame between the ground station and the Arduino Nano. Pure stdlib.
 
 One frame per vehicle per update, little-endian::
 

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from agent.config import Scenario
-from simulator.initial import INTRUDER_ID, initial_guardians, intruder_line
+from agent.messages import INTRUDER_ID
+from simulator.initial import initial_guardians, intruder_line
 from simulator.outcome import CaptureTracker
 
 

@@ -1,32 +1,12 @@
 """The ground station: mocap in -> poses on Zenoh; commands from Zenoh -> sticks -> serial out.
 
-The bridge of the paper's testbed (Section IV, Fig. 7). Threads:
-
-- NatNet receive (`mocap.MocapClient`): per frame k, each vehicle's rigid body becomes a planar
-  pose (`poses`: axis convention, origin, heading, velocity from successive frames; a body not
-  tracked or missing is kept at its last pose and marked invalid), the virtual intruder is added
-  during the mission, and `agent.pose_server.PoseServer` publishes one PoseCell per occupied cell
-  and then the Clock - exactly what the world publishes, cell size from the scenario, so agents
-  cannot tell a flight from a simulation. Its queryable answers the agents' fetches.
-- Zenoh command callback: a guardian's Command -> `sticks.mix` with the vehicle's latest pose
-  (yaw compensation, altitude and yaw hold) -> the channels frame written to its Arduino at once.
-  The software latency from the NatNet datagram of frame k to these bytes is recorded per frame.
-- Watchdog (`serial.keepalive_hz`): failsafe sticks (`sticks.failsafe_channels`) for a vehicle
-  whose command is older than `serial.command_timeout_s` or whose mocap is stale
-  (`mocap.timeout_s`); otherwise it repeats the last sticks so the Arduino's 100 ms failsafe
-  only fires when the host is really gone. Every change is an Event "failsafe".
-- Telemetry (one thread, off the hot path): GsTelemetry per vehicle: "natnet" per frame (pose,
-  validity, Motive's latency), "serial" per frame written (sequence, bytes, channels, why; for a
-  command also its acceleration, roll, pitch and the NatNet -> serial latency), "arduino" when
-  the status flags change (and every 50th acknowledgement, with the round trip); and the
-  Events of the flight.
-
-Flight phases (`flight.py`): WAITING (every vehicle tracked, every agent's liveliness token up)
--> arm -> TAKEOFF (altitude and position hold until every vehicle hovers at z_des) -> MISSION
-(t = 0: the agents' commands fly the vehicles, the referee decides capture; `run_start` and at
-the end `run_end`, which also stops the agents) -> LANDING (a slow descent, then throttle cut and
-disarm) -> DONE. Times on the wire (poses, clocks, events) are mocap time, seconds since the
-first frame; events also carry `mission_t`, and the summary reports mission time.
+Four threads: NatNet receive (`natnet.client`: each frame's rigid bodies -> planar poses, plus
+the virtual intruder during the mission, published by `agent.pose_server.PoseServer` exactly as
+the world publishes them), the Zenoh command callback (a guardian's Command -> `sticks.mix` ->
+its Arduino's channels frame at once), the watchdog (failsafe sticks for a stale command or
+pose, else the last sticks repeated) and telemetry (`telemetry.py`). The Station holds the
+flight's `flight.FlightSequencer` and is its `FlightHost`. Times on the wire are mocap time,
+seconds since the first frame. The whole story: docs/hardware.md.
 """
 
 from __future__ import annotations
@@ -42,21 +22,21 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from agent import wire
+from agent.cells import cells_of
 from agent.config import Scenario
 from agent.errors import ConfigError, HardwareError
+from agent.keys import Keys
+from agent.messages import INTRUDER_ID, Command, DropCounter, PoseCell
 from agent.perception import Kind, Phase
 from agent.pose_server import PoseServer
 from ground_station import sticks
-from ground_station.flight import LAND_RATE, FlightMixin, FlightPhase
-from ground_station.mocap import MocapClient
-from ground_station.natnet import FrameOfData
+from ground_station.flight import FlightPhase, FlightSequencer
+from ground_station.natnet.client import NatNetClient
+from ground_station.natnet.parse import FrameOfData
 from ground_station.poses import BodyTracker, Pose, to_world, yaw_of
-from ground_station.referee import Referee
 from ground_station.serial_link import SerialLink
 from ground_station.telemetry import Telemetry, latency_stats
 from ground_station.vehicles import VehiclesConfig, VehicleSpec
-from simulator.initial import INTRUDER_ID
 
 
 @dataclass(frozen=True)
@@ -84,7 +64,7 @@ class Vehicle:
         """monotonic time of the last valid pose"""
         self.alt = sticks.AltState()
         self.alt_t: float | None = None
-        self.cmd: wire.Command | None = None
+        self.cmd: Command | None = None
         self.cmd_rx = -math.inf
         self.last_write = -math.inf
         self.last_channels = sticks.failsafe_channels(self.cfg)
@@ -97,10 +77,11 @@ class Vehicle:
         return self.tracker.pose
 
 
-class Station(FlightMixin):
-    """The ground station on one Zenoh session (the flight phases: `flight.FlightMixin`)."""
+class Station:
+    """The ground station on one Zenoh session; its `flight` sequences the phases (the Station
+    is its `flight.FlightHost`)."""
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys, scenario: Scenario,
+    def __init__(self, session: zenoh.Session, keys: Keys, scenario: Scenario,
                  vehicles: VehiclesConfig, opts: StationOptions, log=None) -> None:
         import sys
 
@@ -114,28 +95,26 @@ class Station(FlightMixin):
             session, keys, scenario, vehicles, opts)
         self.log = log or sys.stderr
         self.n = scenario.swarm.n
-        self.duration = opts.duration_s or scenario.timing.duration_s
         self.vehicles: dict[int, Vehicle] = {}
         self.by_rb = vehicles.by_rigid_body()
-        self.phase = FlightPhase.WAITING
-        self.phase_lock = threading.Lock()
         self.c: Counter[str] = Counter()
-        self.drops = wire.DropCounter()
+        self.drops = DropCounter()
         self.arrivals: OrderedDict[int, int] = OrderedDict()
         self.latencies_ns: list[int] = []
         self.t_first: float | None = None
         self.t_now = 0.0
-        self.t0: float | None = None
-        """mocap time at the start of the mission [s]"""
-        self.t_land: float | None = None
-        self.hover_since: float | None = None
-        self.referee: Referee | None = None
+        """mocap time of the latest frame [s since the first]"""
         self.agents_alive: set[int] = set()
-        self.done = threading.Event()
+        self.flight = FlightSequencer(
+            self, self.vehicles, lambda: self.t_now, scenario, vehicles.flight, seed=opts.seed,
+            intruder=opts.intruder, duration_s=opts.duration_s or scenario.timing.duration_s,
+            takeoff=opts.takeoff, takeoff_timeout_s=opts.takeoff_timeout_s,
+            wait_agents=opts.wait_agents and not opts.bypass_agents, log=self.log)
         self.server = PoseServer(session, keys, "gs")
-        self.tele = Telemetry(session, keys, lambda: (self.t_now, self.t0), self.log)
+        self.tele = Telemetry(session, keys, lambda: (self.t_now, self.flight.t0), self.log)
         self._stop = threading.Event()
-        self.mocap: MocapClient | None = None
+        self._interrupts = 0
+        self.mocap: NatNetClient | None = None
         self._subs: list = []
         self._token = None
         self._status_seen: dict[int, tuple] = {}
@@ -158,7 +137,7 @@ class Station(FlightMixin):
         self._subs.append(self.session.liveliness().declare_subscriber(
             self.keys.alive_role("agent"),
             zenoh.handlers.Callback(self._on_alive, indirect=False), history=True))
-        self.mocap = MocapClient(self.vcfg.mocap, self._on_frame)
+        self.mocap = NatNetClient(self.vcfg.mocap, self._on_frame)
         self.mocap.start()
         self._token = self.session.liveliness().declare_token(self.keys.alive("gs", 0))
 
@@ -183,7 +162,7 @@ class Station(FlightMixin):
             return
         with v.lock:
             v.cmd, v.cmd_rx = cmd, time.monotonic()
-        if self.phase is FlightPhase.MISSION and not self.opts.bypass_agents:
+        if self.flight.phase is FlightPhase.MISSION and not self.opts.bypass_agents:
             self._command(v, cmd)
 
     def _on_status(self, vid: int, f, now: float) -> None:
@@ -200,7 +179,7 @@ class Station(FlightMixin):
                 if vid in self.vehicles else None})
 
     # ---- the command path -----------------------------------------------------------------------
-    def _send(self, v: Vehicle, channels, why: str, frame: int, tele: bool = True
+    def send(self, v: Vehicle, channels, why: str, frame: int, tele: bool = True
               ) -> tuple[int, bytes, int] | None:
         """Write a channels frame (v.lock held): (seq, bytes, perf_counter_ns after the write).
         With `tele`, queue its "serial" telemetry (the command path queues its own)."""
@@ -215,7 +194,7 @@ class Station(FlightMixin):
             self.tele.serial(v.spec.id, frame, seq, raw, channels, why)
         return seq, raw, t_write
 
-    def _set_failsafe(self, v: Vehicle, reason: str | None) -> None:
+    def set_failsafe(self, v: Vehicle, reason: str | None) -> None:
         """(v.lock held) Enter or leave the host failsafe; an Event on every change."""
         if reason == v.failsafe:
             return
@@ -224,26 +203,27 @@ class Station(FlightMixin):
         self.tele.event("failsafe", {"vid": v.spec.id, "on": reason is not None,
                                      "reason": reason or was})
 
-    def _fresh_pose(self, v: Vehicle, now: float) -> Pose | None:
+    def fresh_pose(self, v: Vehicle, now: float) -> Pose | None:
+        """v's pose if valid and younger than `mocap.timeout_s` at monotonic time `now`."""
         p = v.pose
         if p is None or not p.valid or now - v.pose_rx > self.vcfg.mocap.timeout_s:
             return None
         return p
 
-    def _command(self, v: Vehicle, cmd: wire.Command) -> None:
+    def _command(self, v: Vehicle, cmd: Command) -> None:
         now = time.monotonic()
         with v.lock:
-            pose = self._fresh_pose(v, now)
+            pose = self.fresh_pose(v, now)
             if pose is None:
-                self._set_failsafe(v, "mocap")
-                self._send(v, sticks.failsafe_channels(v.cfg), "failsafe:mocap", cmd.tick)
+                self.set_failsafe(v, "mocap")
+                self.send(v, sticks.failsafe_channels(v.cfg), "failsafe:mocap", cmd.tick)
                 return
-            self._set_failsafe(v, None)
+            self.set_failsafe(v, None)
             dt = max(0.0, pose.t - v.alt_t) if v.alt_t is not None else 0.0
             st = sticks.mix(v.cfg, np.asarray(cmd.acc), pose.yaw, pose.z, pose.vz, v.alt, dt)
             v.alt, v.alt_t = st.alt, pose.t
             arrival = self.arrivals.get(cmd.tick)
-            sent = self._send(v, st.channels, "command", cmd.tick, tele=False)
+            sent = self.send(v, st.channels, "command", cmd.tick, tele=False)
         if sent is None:
             return
         seq, raw, t_write = sent
@@ -291,10 +271,11 @@ class Station(FlightMixin):
             pos.append(pose.pos)
             vel.append(pose.vel)
             valid.append(pose.valid)
-        phase = self.phase
-        mission_t = t - self.t0 if self.t0 is not None else None
-        if phase is FlightPhase.MISSION and self.opts.intruder and self.referee is not None:
-            r_t, v_t = self.referee.intruder(mission_t)
+        flight = self.flight
+        phase, t0, referee = flight.phase, flight.t0, flight.referee
+        mission_t = t - t0 if t0 is not None else None
+        if phase is FlightPhase.MISSION and self.opts.intruder and referee is not None:
+            r_t, v_t = referee.intruder(mission_t)
             ids.append(INTRUDER_ID)
             kinds.append(int(Kind.INTRUDER))
             pos.append(tuple(r_t))
@@ -305,17 +286,10 @@ class Station(FlightMixin):
         if phase is FlightPhase.MISSION and self.opts.bypass_agents:
             for gid, v in self.vehicles.items():
                 self._command(v, _zero_command(gid, frame.frame, t))
-        elif phase in (FlightPhase.TAKEOFF, FlightPhase.LANDING):
-            z_des = None
-            if phase is FlightPhase.LANDING:
-                z_des = max(0.0, self._z_des() - LAND_RATE * (t - (self.t_land or t)))
-            for v in self.vehicles.values():
-                with v.lock:
-                    pose = self._fresh_pose(v, now)
-                    if pose is not None:
-                        self._hold(v, pose, z_des, frame.frame)
-        if phase is FlightPhase.MISSION and self.referee is not None:
-            self._referee(mission_t, frame.frame)
+        else:
+            flight.hold_frame(phase, t, frame.frame, now)
+        if phase is FlightPhase.MISSION and referee is not None:
+            self._referee(referee, mission_t, frame.frame)
         lat = frame.software_latency_s(self.mocap.server_info.clock_hz
                                        if self.mocap and self.mocap.server_info else 0)
         for gid, v in self.vehicles.items():
@@ -331,22 +305,18 @@ class Station(FlightMixin):
             return
         pos_a = np.asarray(pos, dtype=float).reshape(-1, 2)
         vel_a = np.asarray(vel, dtype=float).reshape(-1, 2)
-        cells = wire.cells_of(pos_a, self.scenario.cell_size)
+        cells = cells_of(pos_a, self.scenario.cell_size)
         ids_a, kinds_a, valid_a = np.asarray(ids), np.asarray(kinds), np.asarray(valid)
         out = []
         for cx, cy in sorted({(int(a), int(b)) for a, b in cells}):
             idx = np.flatnonzero((cells[:, 0] == cx) & (cells[:, 1] == cy))
             idx = idx[np.argsort(ids_a[idx])]
-            out.append(wire.PoseCell.build("gs", tick, t, (cx, cy), ids_a[idx], kinds_a[idx],
-                                           pos_a[idx], vel_a[idx], valid_a[idx]))
+            out.append(PoseCell.build("gs", tick, t, (cx, cy), ids_a[idx], kinds_a[idx],
+                                      pos_a[idx], vel_a[idx], valid_a[idx]))
         live = [int(i) for i, ok in zip(ids, valid, strict=True) if ok and i != INTRUDER_ID]
         self.server.publish(tick, t, out, live)
 
-    def _z_des(self) -> float:
-        return min(v.cfg.altitude.z_des for v in self.vehicles.values())
-
-    def _referee(self, t: float, frame: int) -> None:
-        ref = self.referee
+    def _referee(self, ref, t: float, frame: int) -> None:
         pos = np.zeros((self.n, 2))
         vel = np.zeros((self.n, 2))
         valid = np.zeros(self.n, dtype=bool)
@@ -360,52 +330,80 @@ class Station(FlightMixin):
         for ev in ref.update(t, pos, vel, valid, chasing):
             self.tele.event(ev.kind, dict(ev.data, frame=frame))
 
-    # ---- phases ---------------------------------------------------------------------------------
+    # ---- what the flight sequencer drives -------------------------------------------------------
+    def arm_all(self, armed: bool) -> None:
+        """Arm or disarm every vehicle's Arduino (a serial error is counted)."""
+        for v in self.vehicles.values():
+            with v.lock:
+                try:
+                    v.link.arm(armed)
+                except HardwareError:
+                    self.c["serial_errors"] += 1
+
+    def event(self, kind: str, data: dict) -> None:
+        self.tele.event(kind, data)
+
+    def land(self, reason: str) -> None:
+        """End the mission (run_end stops the agents) and descend."""
+        self.flight.land(reason)
+
+    # ---- the loop -------------------------------------------------------------------------------
     def _watchdog(self, now: float) -> None:
-        ph = self.phase
+        ph = self.flight.phase
         period = 1.0 / self.vcfg.serial.keepalive_hz
         for v in self.vehicles.values():
             with v.lock:
                 if ph in (FlightPhase.WAITING, FlightPhase.DONE):
                     if now - v.last_write >= period:
-                        self._send(v, sticks.failsafe_channels(v.cfg), ph.value, -1)
+                        self.send(v, sticks.failsafe_channels(v.cfg), ph.value, -1)
                     continue
-                pose_ok = self._fresh_pose(v, now) is not None
+                pose_ok = self.fresh_pose(v, now) is not None
                 cmd_ok = now - v.cmd_rx <= self.vcfg.serial.command_timeout_s
                 reason = None if pose_ok else "mocap"
                 if ph is FlightPhase.MISSION and not self.opts.bypass_agents and not cmd_ok:
                     reason = reason or "command"
                 if reason is not None:
-                    self._set_failsafe(v, reason)
+                    self.set_failsafe(v, reason)
                     if now - v.last_write >= period or v.last_channels != \
                             sticks.failsafe_channels(v.cfg):
-                        self._send(v, sticks.failsafe_channels(v.cfg), f"failsafe:{reason}", -1)
+                        self.send(v, sticks.failsafe_channels(v.cfg), f"failsafe:{reason}", -1)
                 elif now - v.last_write >= period:
-                    self._send(v, v.last_channels, "repeat", -1)
+                    self.send(v, v.last_channels, "repeat", -1)
 
     def run(self) -> dict[str, Any]:
         """Fly until DONE or `stop()`; returns the summary."""
         period = 1.0 / self.vcfg.serial.keepalive_hz
         t_phase = time.monotonic()
-        while not self._stop.is_set() and not self.done.is_set():
+        done, landing = self.flight.done, False
+        while not self._stop.is_set() and not done.is_set():
+            if self._interrupts >= 2:
+                break
+            if self._interrupts and not landing:
+                self.land("interrupted")
+                landing = True
             now = time.monotonic()
-            t_phase = self._step_phase(now, t_phase)
+            t_phase = self.flight.step(now, t_phase, self.agents_alive)
             self._watchdog(now)
             self._stop.wait(period / 2)
-        return self.summary("done" if self.done.is_set() else "stopped")
+        return self.summary("done" if done.is_set() else "stopped")
 
     def stop(self) -> None:
         self._stop.set()
+
+    def interrupt(self, *_signal) -> None:
+        """A signal handler (it only counts): the first interrupt lands, the second stops."""
+        self._interrupts += 1
 
     # ---- summary --------------------------------------------------------------------------------
     def latency(self) -> dict:
         return latency_stats(self.latencies_ns)
 
     def summary(self, reason: str = "") -> dict[str, Any]:
-        out: dict[str, Any] = {"reason": reason, "phase": self.phase.value,
-                               "mission_started": self.t0 is not None}
-        if self.referee is not None:
-            out.update(self.referee.summary())
+        flight = self.flight
+        out: dict[str, Any] = {"reason": reason, "phase": flight.phase.value,
+                               "mission_started": flight.t0 is not None}
+        if flight.referee is not None:
+            out.update(flight.referee.summary())
         out["latency"] = self.latency()
         out["natnet"] = dict(self.mocap.counts) if self.mocap else {}
         out["serial"] = {v.spec.id: dataclasses.asdict(v.link.counts)
@@ -435,7 +433,6 @@ class Station(FlightMixin):
         self.server.close()
 
 
-def _zero_command(gid: int, tick: int, t: float) -> wire.Command:
-    return wire.Command(id=gid, tick=tick, t=t, acc=(0.0, 0.0), phase=int(Phase.SWARMING),
-                        target=None, inputs=(), known_in=(), target_in=None, param_seq=0,
-                        h_des=None)
+def _zero_command(gid: int, tick: int, t: float) -> Command:
+    return Command(id=gid, tick=tick, t=t, acc=(0.0, 0.0), phase=int(Phase.SWARMING),
+                   target=None, inputs=(), known_in=(), target_in=None, param_seq=0, h_des=None)

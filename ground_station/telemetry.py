@@ -1,9 +1,9 @@
 """The ground station's telemetry: one thread that encodes and publishes, off the hot path.
 
 Producers (the NatNet thread, the Zenoh command callback, the serial readers, the watchdog) only
-put tuples on a queue; this thread builds the `wire.GsTelemetry` and `wire.Event` messages and
-puts them on `Keys.gs(topic, vehicle)` and `Keys.event(kind)`. Events are stamped with the
-poses' clock (mocap time since the first frame) and carry `mission_t`. Node module (zenoh).
+put tuples on a queue; this thread builds the `GsTelemetry` and `Event` messages and puts them
+on `Keys.gs(topic, vehicle)` and `Keys.event(kind)`. Events are stamped with the poses' clock
+(mocap time since the first frame) and carry `mission_t`. Node module (zenoh).
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ from collections.abc import Callable
 import numpy as np
 import zenoh
 
-from agent import wire
+from agent.keys import Keys
+from agent.messages import Event, GsTelemetry, encode
 
 BLOCK = zenoh.CongestionControl.BLOCK
 HIST_BIN_MS, HIST_BINS = 0.1, 500
@@ -28,7 +29,7 @@ SHOWN = ("capture", "failsafe", "run_end", "serial_error")
 class Telemetry:
     """Queue + publishing thread. `clock()` returns (mocap time now, mission start or None)."""
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys,
+    def __init__(self, session: zenoh.Session, keys: Keys,
                  clock: Callable[[], tuple[float, float | None]], log=None) -> None:
         self.session, self.keys, self.clock = session, keys, clock
         self.log = log or sys.stderr
@@ -76,20 +77,20 @@ class Telemetry:
                 acc, roll, pitch, lat = cmd
                 data.update(acc=list(acc), roll=float(roll), pitch=float(pitch),
                             latency_ms=None if lat is None else lat / 1e6)
-            msg = wire.GsTelemetry(topic="serial", vid=vid, frame=frame, data=data)
-            self._pub(self.keys.gs("serial", vid)).put(wire.encode(msg))
+            msg = GsTelemetry(topic="serial", vid=vid, frame=frame, data=data)
+            self._pub(self.keys.gs("serial", vid)).put(encode(msg))
         elif item[0] == "tele":
             _, topic, vid, frame, data = item
-            msg = wire.GsTelemetry(topic=topic, vid=vid, frame=frame, data=data)
-            self._pub(self.keys.gs(topic, vid)).put(wire.encode(msg))
+            msg = GsTelemetry(topic=topic, vid=vid, frame=frame, data=data)
+            self._pub(self.keys.gs(topic, vid)).put(encode(msg))
         else:
             _, kind, data = item
             t, t0 = self.clock()
             data = dict(data)
             data.setdefault("mission_t", None if t0 is None else t - t0)
-            ev = wire.Event(kind=kind, tick=int(data.get("frame", -1)), t=t, src="gs",
-                            data=plain(data))
-            self._pub(self.keys.event(kind)).put(wire.encode(ev))
+            ev = Event(kind=kind, tick=int(data.get("frame", -1)), t=t, src="gs",
+                       data=plain(data))
+            self._pub(self.keys.event(kind)).put(encode(ev))
             if kind in SHOWN:
                 self._show(kind, t, data)
 

@@ -7,6 +7,8 @@ Sections (see `vehicles/testbed.toml` for a commented example):
   server info arrives, the axis convention (Y-up or Z-up), the origin O, the velocity filter
   and the staleness timeout;
 - `[serial]`: baud rate, how long to wait for the Arduino's READY, the command timeout;
+- `[flight]` (optional): the take-off, hover and landing settings of the flight sequencer
+  (`FlightConfig`; a file without it flies with the defaults);
 - `[sticks]`: stick mapping defaults for every vehicle (`sticks.StickConfig` and its tables);
 - `[[vehicle]]`: one table per vehicle: guardian `id`, Motive `rigid_body` id, `serial` URL
   (anything `serial.serial_for_url` opens), optional `name`, `yaw_offset_deg` and a
@@ -84,6 +86,30 @@ class SerialConfig:
 
 
 @dataclass(frozen=True)
+class FlightConfig:
+    """The flight sequencer's settings before and after the mission (`flight.FlightSequencer`)."""
+
+    hold_kp: float = 1.0
+    """position hold: a = -kp (r - r_hold) - kd v [1/s^2]"""
+    hold_kd: float = 1.5
+    """position hold damping [1/s]"""
+    hold_max: float = 1.0
+    """position hold: |a| limit [m/s^2]"""
+    hover_tol_m: float = 0.1
+    """hovering: |z - z_des| within this [m]"""
+    hover_vz: float = 0.25
+    """hovering: |v_z| below this [m/s]"""
+    hover_hold_s: float = 0.5
+    """every vehicle hovers this long before the mission starts [s]"""
+    land_rate: float = 0.4
+    """landing: z_des descends at this rate [m/s]"""
+    landed_z: float = 0.08
+    """landed: every vehicle below this height [m]"""
+    land_timeout_s: float = 10.0
+    """landing ends (throttle cut, disarm) after this long even if not landed [s]"""
+
+
+@dataclass(frozen=True)
 class VehicleSpec:
     id: int
     """guardian id (0..N-1)"""
@@ -103,6 +129,7 @@ class VehiclesConfig:
     mocap: MocapConfig = field(default_factory=MocapConfig)
     serial: SerialConfig = field(default_factory=SerialConfig)
     scenario: str | None = None
+    flight: FlightConfig = field(default_factory=FlightConfig)
 
     def by_rigid_body(self) -> dict[int, VehicleSpec]:
         return {v.rigid_body: v for v in self.vehicles}
@@ -145,7 +172,7 @@ def load_vehicles(name_or_file: str | Path) -> VehiclesConfig:
 
 
 def vehicles_from_dict(data: Mapping[str, Any]) -> VehiclesConfig:
-    known = {"scenario", "mocap", "serial", "sticks", "vehicle"}
+    known = {"scenario", "mocap", "serial", "flight", "sticks", "vehicle"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"unknown key(s) {', '.join(unknown)} at top level: allowed are "
@@ -155,6 +182,7 @@ def vehicles_from_dict(data: Mapping[str, Any]) -> VehiclesConfig:
         raise ConfigError(f"scenario = {scenario!r} must be a string")
     mocap = build(MocapConfig, data.get("mocap", {}), "mocap")
     serial = build(SerialConfig, data.get("serial", {}), "serial")
+    flight = build(FlightConfig, data.get("flight", {}), "flight")
     defaults = data.get("sticks", {})
     if not isinstance(defaults, Mapping):
         raise ConfigError("[sticks] must be a table")
@@ -169,7 +197,7 @@ def vehicles_from_dict(data: Mapping[str, Any]) -> VehiclesConfig:
         raw = dict(raw)
         raw["sticks"] = _merge(defaults, raw.get("sticks", {}), f"{where}.sticks")
         vehicles.append(build(VehicleSpec, raw, where))
-    cfg = VehiclesConfig(tuple(vehicles), mocap, serial, scenario)
+    cfg = VehiclesConfig(tuple(vehicles), mocap, serial, scenario, flight)
     validate(cfg)
     return cfg
 
@@ -198,6 +226,8 @@ def validate(cfg: VehiclesConfig) -> None:
     if not 10.0 < s.keepalive_hz <= 500.0:
         raise ConfigError(f"serial.keepalive_hz = {s.keepalive_hz} must be in (10, 500]: the "
                           "Arduino falls back to failsafe after 100 ms without a frame")
+    for f in fields(FlightConfig):
+        _positive(f"flight.{f.name}", getattr(cfg.flight, f.name))
     seen: dict[str, dict] = {"id": {}, "rigid_body": {}, "serial": {}}
     for k, v in enumerate(cfg.vehicles):
         where = f"vehicle[{k}]"

@@ -1,4 +1,4 @@
-"""The serial frame of issue 5: exact bytes, CRC, streaming decoder, resync (property tests)."""
+"""The serial frame: exact bytes, CRC, streaming decoder, resync (property tests)."""
 
 from __future__ import annotations
 

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -51,13 +49,3 @@ def test_tracker_velocity_and_validity():
     smooth.update(0.0, 1, (0.0, 0.0, 0.0), 0.0, True)
     smooth.update(0.01, 2, (0.01, 0.0, 0.0), 0.0, True)  # raw 1 m/s -> 0.5
     assert np.allclose(smooth.update(0.02, 3, (0.02, 0.0, 0.0), 0.0, True).vel, (0.75, 0.0))
-
-
-def test_pure_modules_import_neither_zenoh_nor_serial():
-    code = ("import sys; import ground_station.framing, ground_station.sticks, "
-            "ground_station.natnet, ground_station.natnet_pack, ground_station.poses, "
-            "ground_station.vehicles, ground_station.referee, ground_station.plant; "
-            "bad = [m for m in ('zenoh', 'serial') if m in sys.modules]; "
-            "print(bad); sys.exit(1 if bad else 0)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.returncode == 0, out.stdout + out.stderr

@@ -11,19 +11,20 @@ import time
 import numpy as np
 import pytest
 
-from agent import wire
+from agent.cells import cell_of
 from agent.config import load_scenario, with_overrides
+from agent.keys import Keys
+from agent.messages import INTRUDER_ID, Clock, Command, Event, GsTelemetry, decode, encode
 from agent.perception import Kind, Phase
 from agent.transport import make_config, open_session
 from ground_station import sticks
-from ground_station.fake_arduino import FakeArduino, PtyPort
-from ground_station.fake_motive import FakeMotive
 from ground_station.framing import FrameType
-from ground_station.natnet import RigidBody
+from ground_station.hil.fake_arduino import FakeArduino, PtyPort
+from ground_station.hil.fake_motive import FakeMotive
+from ground_station.natnet.parse import RigidBody
 from ground_station.poses import Axis, from_world, to_world, yaw_quat
 from ground_station.station import Station, StationOptions
 from ground_station.vehicles import VEHICLES_DIR, vehicles_from_dict
-from simulator.initial import INTRUDER_ID
 from simulator.model import WorldModel
 from tests.support import endpoint, wait_for
 
@@ -85,7 +86,7 @@ def rig(swarm_name):
     ep = endpoint()
     router = open_session(make_config("router", [], [ep]))
     client = open_session(make_config("client", [ep]))
-    keys = wire.Keys(swarm_name)
+    keys = Keys(swarm_name)
     station = Station(router, keys, scenario, vcfg,
                       StationOptions(seed=SEED, duration_s=3.0, wait_agents=False))
     plant = Plant(motive)
@@ -106,35 +107,34 @@ def test_station_bridges_mocap_commands_and_failsafe(rig):
     st, client, keys = rig["station"], rig["client"], rig["keys"]
     scenario, frames, plant = rig["scenario"], rig["frames"], rig["plant"]
     poses: dict[int, dict] = {}
-    clocks: list[wire.Clock] = []
-    events: list[wire.Event] = []
-    tele: list[wire.GsTelemetry] = []
+    clocks: list[Clock] = []
+    events: list[Event] = []
+    tele: list[GsTelemetry] = []
 
     def on_pose(s):
-        pc = wire.decode("pose", s.payload.to_bytes())
+        pc = decode("pose", s.payload.to_bytes())
         assert str(s.key_expr) == keys.pose(*pc.cell)
         poses.setdefault(pc.tick, {})[pc.cell] = pc
 
     subs = [client.declare_subscriber(keys.pose_all(), on_pose),
             client.declare_subscriber(keys.clock(),
-                                      lambda s: clocks.append(wire.decode("clock",
-                                                                          s.payload.to_bytes()))),
+                                      lambda s: clocks.append(decode("clock",
+                                                                     s.payload.to_bytes()))),
             client.declare_subscriber(keys.event_all(),
-                                      lambda s: events.append(wire.decode("event",
-                                                                          s.payload.to_bytes()))),
+                                      lambda s: events.append(decode("event",
+                                                                     s.payload.to_bytes()))),
             client.declare_subscriber(keys.gs_all(),
-                                      lambda s: tele.append(wire.decode("gs",
-                                                                        s.payload.to_bytes())))]
+                                      lambda s: tele.append(decode("gs", s.payload.to_bytes())))]
     pubs = {i: client.declare_publisher(keys.cmd(i)) for i in range(N)}
     st.open()
     runner = threading.Thread(target=st.run, daemon=True)
     runner.start()
 
     def command(gid, acc, tick):
-        cmd = wire.Command(id=gid, tick=tick, t=0.0, acc=acc, phase=int(Phase.SWARMING),
-                           target=None, inputs=(), known_in=(), target_in=None, param_seq=0,
-                           h_des=None)
-        pubs[gid].put(wire.encode(cmd))
+        cmd = Command(id=gid, tick=tick, t=0.0, acc=acc, phase=int(Phase.SWARMING),
+                      target=None, inputs=(), known_in=(), target_in=None, param_seq=0,
+                      h_des=None)
+        pubs[gid].put(encode(cmd))
 
     # takeoff is immediate (the bodies already hover at z_des), then the mission starts
     wait_for(lambda: any(e.kind == "run_start" for e in events), 20, "run_start")
@@ -171,7 +171,7 @@ def test_station_bridges_mocap_commands_and_failsafe(rig):
         assert pc.src == "gs" and pc.kinds[k] == Kind.GUARDIAN and pc.valid[k]
         assert np.allclose(pc.positions[k], HOVER[i][:2], atol=1e-6)
         assert np.allclose(pc.velocities[k], 0.0, atol=1e-6)
-        assert pc.cell == wire.cell_of(HOVER[i][:2], scenario.cell_size)
+        assert pc.cell == cell_of(HOVER[i][:2], scenario.cell_size)
     pc, k = bodies[INTRUDER_ID]
     t_mission = pc.t - start.data["t0"]
     assert pc.kinds[k] == Kind.INTRUDER

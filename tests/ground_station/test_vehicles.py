@@ -11,6 +11,7 @@ from ground_station.poses import Axis
 from ground_station.sticks import FailsafeMode
 from ground_station.vehicles import (
     VEHICLES_DIR,
+    FlightConfig,
     MocapTransport,
     load_vehicles,
     vehicles_from_dict,
@@ -90,3 +91,23 @@ def test_refusals():
 def test_missing_file():
     with pytest.raises(ConfigError, match="unknown vehicles file 'nope'"):
         load_vehicles("nope")
+
+
+def test_flight_settings_default_to_the_sequencer_s_values():
+    d = example()
+    del d["flight"]  # a file written before [flight] existed flies as before
+    cfg = vehicles_from_dict(d)
+    assert cfg.flight == FlightConfig()
+    assert load_vehicles("testbed").flight == FlightConfig()  # the example states the defaults
+    f = FlightConfig()
+    assert (f.hold_kp, f.hold_kd, f.hold_max) == (1.0, 1.5, 1.0)
+    assert (f.hover_tol_m, f.hover_vz, f.hover_hold_s) == (0.1, 0.25, 0.5)
+    assert (f.land_rate, f.landed_z, f.land_timeout_s) == (0.4, 0.08, 10.0)
+    d = example()
+    d["flight"] = {"land_rate": 0.25}
+    cfg = vehicles_from_dict(d)
+    assert cfg.flight.land_rate == 0.25 and cfg.flight.landed_z == 0.08
+    d["flight"] = {"land_rate": 0.0}
+    refused(d, "flight.land_rate = 0.0 must be > 0")
+    d["flight"] = {"descent": 1.0}
+    refused(d, r"unknown key\(s\) flight.descent")

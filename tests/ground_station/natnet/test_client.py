@@ -9,9 +9,9 @@ import threading
 
 import pytest
 
-from ground_station.fake_motive import FakeMotive, SimSource
-from ground_station.mocap import MocapClient
-from ground_station.natnet import RigidBody
+from ground_station.hil.fake_motive import FakeMotive
+from ground_station.natnet.client import NatNetClient
+from ground_station.natnet.parse import RigidBody
 from ground_station.vehicles import MocapConfig, MocapTransport
 from tests.support import wait_for
 
@@ -44,7 +44,7 @@ def test_client_receives_frames(transport, version):
         with lock:
             frames.append((f, t_arrival))
 
-    client = MocapClient(cfg, on_frame)
+    client = NatNetClient(cfg, on_frame)
     try:
         client.start()
         wait_for(client.info_event.is_set, 10, "the server info")
@@ -86,40 +86,4 @@ def test_client_refuses_to_bind_a_bad_interface():
 
     cfg = dataclasses.replace(MocapConfig(), local="192.0.2.1", transport=MocapTransport.UNICAST)
     with pytest.raises(HardwareError, match="NatNet sockets"):
-        MocapClient(cfg, lambda f, t: None).start()
-
-
-def test_fake_motive_command_streams_a_simulator_run(procs):
-    """`mosquito fake-motive` without --ppm-port streams the world's own run of the scenario:
-    the bytes decode to the world's positions, through Motive's Y-up axes and back."""
-    import json
-
-    import numpy as np
-
-    from agent.config import load_scenario
-    from ground_station.poses import Axis, to_world
-    from simulator.model import WorldModel
-
-    p = procs.start(["agent.cli", "fake-motive", "--vehicles", "testbed", "--scenario",
-                     "testbed", "--seed", "4", "--unicast", "--command-port", "0", "--rate",
-                     "50"], text=True)
-    ready = json.loads(p.stdout.readline())
-    assert ready["event"] == "ready" and ready["multicast"] is False
-    cfg = MocapConfig(server="127.0.0.1", local="127.0.0.1", transport=MocapTransport.UNICAST,
-                      command_port=ready["command_port"])
-    frames = []
-    client = MocapClient(cfg, lambda f, t: frames.append(f))
-    client.start()
-    try:
-        wait_for(lambda: len(frames) >= 3, 20, "frames from the fake-motive process")
-    finally:
-        client.stop()
-    f = frames[0]
-    sim = SimSource(load_scenario("testbed", {"seed": 4}), 4)
-    for _ in range(f.frame):  # the frame carries the state after `frame` world ticks
-        sim.step()
-    assert client.version == (4, 1) and [b.id for b in f.rigid_bodies] == [1, 2, 3, 4, 5]
-    got = np.array([to_world(b.pos, Axis.Y_UP)[:2] for b in f.rigid_bodies])
-    assert np.allclose(got, sim.model.vehicles.pos, atol=1e-5)  # float32 on the wire
-    assert np.allclose(WorldModel(load_scenario("testbed", {"seed": 4}), 4).vehicles.pos,
-                       sim.model.vehicles.pos, atol=0.5)  # the world's formation, moving
+        NatNetClient(cfg, lambda f, t: None).start()

@@ -1,7 +1,7 @@
 """NatNet packets written: client requests, and what a Motive server sends. Pure stdlib.
 
-The inverse of `natnet.py` for the fields this project uses, so `fake_motive.py` can stream the
-same bytes a Motive server would (see `natnet.py` for the layout), and the client can connect.
+The inverse of `parse.py` for the fields this project uses, so the fake Motive can stream the
+same bytes a Motive server would (see `parse.py` for the layout), and the client can connect.
 Only rigid bodies are written; every other section is present with a zero count, as Motive
 writes them when nothing of that kind is streamed.
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 
-from ground_station.natnet import (
+from ground_station.natnet.parse import (
     HEADER,
     NAME_LEN,
     NAT_CONNECT,

@@ -3,7 +3,7 @@
 `FakeMotive` is the server side of NatNet: a command socket that answers NAT_CONNECT with
 NAT_SERVERINFO (its NatNet version, a 10 MHz host clock, the data port, multicast or not),
 registers unicast clients and keeps them while they send NAT_KEEPALIVE, and answers other
-requests with NAT_UNRECOGNIZED_REQUEST; `send` packs a frame with `natnet_pack` and sends it to
+requests with NAT_UNRECOGNIZED_REQUEST; `send` packs a frame with `natnet.pack` and sends it to
 the multicast group's data port and/or every unicast client. Frame timestamps are Motive's: the
 frame time [s], and the three host-clock stamps (mid-exposure, data received, transmit) that
 give the latency figures.
@@ -29,8 +29,19 @@ import threading
 import time
 from collections import Counter
 
-from ground_station import natnet, natnet_pack
-from ground_station.natnet import FrameOfData, RigidBody, ServerInfo
+from ground_station.natnet import pack
+from ground_station.natnet.parse import (
+    NAT_CONNECT,
+    NAT_DISCONNECT,
+    NAT_KEEPALIVE,
+    NAT_UNRECOGNIZED_REQUEST,
+    FrameOfData,
+    NatNetError,
+    RigidBody,
+    ServerInfo,
+    check_version,
+    parse,
+)
 
 
 class FakeMotive:
@@ -40,7 +51,7 @@ class FakeMotive:
                  command_port: int = 1510, multicast: bool = True,
                  multicast_group: str = "239.255.42.99", data_port: int = 1511,
                  clock_hz: int = 10_000_000, client_timeout_s: float = 10.0) -> None:
-        self.version = natnet.check_version(version)
+        self.version = check_version(version)
         self.local, self.multicast = local, multicast
         self.group, self.data_port = multicast_group, data_port
         self.clock_hz, self.client_timeout_s = clock_hz, client_timeout_s
@@ -79,28 +90,28 @@ class FakeMotive:
             except OSError:
                 return
             try:
-                msg = natnet.parse(data, self.version)
-            except natnet.NatNetError:
+                msg = parse(data, self.version)
+            except NatNetError:
                 self.counts["bad_requests"] += 1
                 continue
             mid = getattr(msg, "id", None)
             now = time.monotonic()
-            if mid == natnet.NAT_CONNECT:
+            if mid == NAT_CONNECT:
                 with self._lock:
                     self.clients[addr] = now
                 self.counts["connects"] += 1
-                self.cmd.sendto(natnet_pack.server_info(self.info()), addr)
-            elif mid == natnet.NAT_KEEPALIVE:
+                self.cmd.sendto(pack.server_info(self.info()), addr)
+            elif mid == NAT_KEEPALIVE:
                 with self._lock:
                     if addr in self.clients:
                         self.clients[addr] = now
                 self.counts["keepalives"] += 1
-            elif mid == natnet.NAT_DISCONNECT:
+            elif mid == NAT_DISCONNECT:
                 with self._lock:
                     self.clients.pop(addr, None)
             else:
                 self.counts["other_requests"] += 1
-                self.cmd.sendto(natnet_pack.packet(natnet.NAT_UNRECOGNIZED_REQUEST, b""), addr)
+                self.cmd.sendto(pack.packet(NAT_UNRECOGNIZED_REQUEST, b""), addr)
 
     def send(self, frame_number: int, t: float, bodies: list[RigidBody],
              t_exposure_ticks: int | None = None) -> FrameOfData:
@@ -111,7 +122,7 @@ class FakeMotive:
             frame=int(frame_number), rigid_bodies=tuple(bodies), timestamp=float(t),
             stamp_mid_exposure=mid, stamp_data_received=mid + self.clock_hz // 500,
             stamp_transmit=tx, precision_s=int(t), precision_frac=int((t % 1.0) * 2**32))
-        raw = natnet_pack.frame_of_data(frame, self.version)
+        raw = pack.frame_of_data(frame, self.version)
         if self.multicast:
             try:
                 self.out.sendto(raw, (self.group, self.data_port))
@@ -171,12 +182,13 @@ class SimSource:
     """A simulator run of the scenario, every guardian in-process (no PPM input)."""
 
     def __init__(self, scenario, seed: int) -> None:
-        from agent.controller import MemoryState, params_for
+        from agent.control import law_params
+        from agent.controller import MemoryState
         from simulator.model import WorldModel
 
         self.model = WorldModel(scenario, seed)
         self.memory = [MemoryState() for _ in range(scenario.swarm.n)]
-        self.params = params_for(scenario)
+        self.params = law_params(scenario)
         self.scenario = scenario
         self.t = 0.0
 
@@ -204,7 +216,7 @@ def main(args) -> int:
     import signal
 
     from agent.config import load_scenario
-    from ground_station.plant import Plant, PlantConfig
+    from ground_station.hil.plant import Plant, PlantConfig
     from ground_station.poses import from_world, yaw_quat
     from ground_station.vehicles import MocapTransport, load_vehicles
 
@@ -296,5 +308,5 @@ def add_args(parser) -> None:
 if __name__ == "__main__":
     from agent.cli import module_main
 
-    sys.exit(module_main("python -m ground_station.fake_motive", __doc__.split("\n")[0], add_args,
-                         main, "fake-motive"))
+    sys.exit(module_main("python -m ground_station.hil.fake_motive", __doc__.split("\n")[0],
+                         add_args, main, "fake-motive"))

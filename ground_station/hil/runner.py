@@ -12,7 +12,8 @@ vehicle (`--port pty`), read the pty paths; write a vehicles file for N vehicles
 template's [sticks] and start the ground station on those ptys, wait for `alive/gs/0`; start the
 N agents and wait for their tokens. The ground station waits for tracking and agents, arms,
 takes off, hovers, flies the mission, lands and exits with its summary; then everything is torn
-down (SIGINT, grace, SIGKILL of each process group) and the summary printed.
+down (SIGINT, grace, SIGKILL of each process group: `simulator.supervise`) and the summary
+printed.
 """
 
 from __future__ import annotations
@@ -27,48 +28,28 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from agent import wire
-from agent.config import load_scenario
+from agent.config import load_scenario, scenario_toml, toml_text
 from agent.errors import RunError
-from simulator.launcher import Child, scenario_toml, stop_all
+from agent.keys import Keys
+from simulator.supervise import Child, Tokens, stop_all, wait_until
 
 STARTUP_S = 60.0
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float | str):
-        return json.dumps(v)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise RunError(f"cannot write {v!r} to TOML")
-
-
-def _toml_table(name: str, table: dict) -> list[str]:
-    lines = [f"[{name}]"] if name else []
-    lines += [f"{k} = {_toml_value(v)}" for k, v in table.items() if not isinstance(v, dict)]
-    for k, v in table.items():
-        if isinstance(v, dict):
-            lines += ["", *_toml_table(f"{name}.{k}" if name else k, v)]
-    return lines
-
-
 def vehicles_toml(template: str | Path, n: int, mocap: dict, scenario_file: str) -> str:
-    """A vehicles file for N vehicles: the template's [mocap], [serial], [sticks], with mocap
-    overrides, vehicle i = rigid body i + 1 (its serial URL comes from --serial)."""
+    """A vehicles file for N vehicles: the template's [mocap], [serial], [flight], [sticks],
+    with mocap overrides, vehicle i = rigid body i + 1 (its serial URL comes from --serial)."""
     from ground_station.vehicles import vehicles_path
 
     data = tomllib.loads(vehicles_path(template).read_text())
     data["mocap"] = {**data.get("mocap", {}), **mocap}
-    lines = [f"scenario = {_toml_value(scenario_file)}", ""]
-    for section in ("mocap", "serial", "sticks"):
+    out: dict[str, Any] = {"scenario": scenario_file}
+    for section in ("mocap", "serial", "flight", "sticks"):
         if section in data:
-            lines += [*_toml_table(section, data[section]), ""]
-    for i in range(n):
-        lines += ["[[vehicle]]", f"id = {i}", f"rigid_body = {i + 1}", f'name = "hil-{i}"',
-                  f'serial = "set-by-hil-{i}"', ""]
-    return "\n".join(lines)
+            out[section] = data[section]
+    out["vehicle"] = [{"id": i, "rigid_body": i + 1, "name": f"hil-{i}",
+                       "serial": f"set-by-hil-{i}"} for i in range(n)]
+    return toml_text(out)
 
 
 def _free_udp_port() -> int:
@@ -88,29 +69,16 @@ class Hil:
         self.scenario = load_scenario(args.scenario, overrides)  # refused before anything starts
         self.n = self.scenario.swarm.n
         self.swarm = f"hil-{uuid.uuid4().hex[:8]}"
-        self.keys = wire.Keys(self.swarm)
+        self.keys = Keys(self.swarm)
         self.children: list[Child] = []
-        self.tokens: set[str] = set()
+        self.tokens: Tokens | None = None
 
     def _open(self) -> None:
-        import zenoh
-
         from agent.transport import free_tcp_port, make_config, open_session
 
         self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         self.session = open_session(make_config("router", [], [self.endpoint]))
-        self._alive = self.session.liveliness().declare_subscriber(
-            self.keys.alive_all(), zenoh.handlers.RingChannel(4096), history=True)
-
-    def _drain(self) -> None:
-        import zenoh
-
-        while (s := self._alive.try_recv()) is not None:
-            key = str(s.key_expr)
-            if s.kind == zenoh.SampleKind.PUT:
-                self.tokens.add(key)
-            else:
-                self.tokens.discard(key)
+        self.tokens = Tokens(self.session, self.keys, 4096)
 
     def _start(self, name: str, args: list[str]) -> Child:
         child = Child(name, args, self.log_dir)
@@ -118,19 +86,8 @@ class Hil:
         return child
 
     def _wait(self, what: str, done, watch: list[Child], timeout: float = STARTUP_S):
-        deadline = time.monotonic() + timeout
-        while True:
-            self._drain()
-            value = done()
-            if value:
-                return value
-            for c in watch:
-                if not c.alive():
-                    raise RunError(f"hil: {c.name} exited (code {c.proc.returncode}) before "
-                                   f"{what}:\n{c.stderr_tail()}")
-            if time.monotonic() > deadline:
-                raise RunError(f"hil: timed out after {timeout:.0f} s waiting for {what}")
-            time.sleep(0.02)  # polling our own files and ring channel
+        """`done()`'s value once truthy (RunError if a watched child exits first)."""
+        return wait_until(done, what, timeout, watch, poll=self.tokens.drain, prefix="hil: ")
 
     def _record(self, path: Path, scenario_file: Path) -> Child:
         """Start `logs.recorder` on the swarm and wait for its token."""
@@ -174,13 +131,13 @@ class Hil:
         vehicles = self.log_dir / "vehicles.toml"
         vehicles.write_text(vehicles_toml(a.vehicles, self.n, mocap, str(scenario_file)))
         plant = self._start("plant", [
-            "-m", "ground_station.fake_motive", "--vehicles", str(vehicles), "--scenario",
+            "-m", "ground_station.hil.fake_motive", "--vehicles", str(vehicles), "--scenario",
             str(scenario_file), "--seed", str(s.seed), "--rate", str(rate), "--ppm-port", "0",
             "--command-port", "0", "--data-port", str(data_port), f"--{transport}",
             "--local", "127.0.0.1"])
         ready = self._wait("the plant's ready line", lambda: self._line(plant, "ready"), [plant])
         boards = [self._start(f"arduino{i}", [
-            "-m", "ground_station.fake_arduino", "--port", "pty", "--ppm-udp",
+            "-m", "ground_station.hil.fake_arduino", "--port", "pty", "--ppm-udp",
             f"127.0.0.1:{ready['ppm_port']}", "--vid", str(i)]) for i in range(self.n)]
         ptys = [self._wait(f"fake Arduino {i}'s pty", lambda b=b: self._line(b, "listening"),
                            [plant, b])["port"] for i, b in enumerate(boards)]
@@ -229,6 +186,8 @@ class Hil:
 
     def close(self) -> None:
         stop_all(self.children)
+        if self.tokens is not None:
+            self.tokens.undeclare()
         if getattr(self, "session", None) is not None:
             self.session.close()
 

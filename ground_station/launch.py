@@ -1,9 +1,10 @@
 """`mosquito ground-station`: load and check everything, open the links, fly, land, summarise.
 
-Zenoh: with `--connect` the station is a client of that router (`mosquito router`, or the HIL
-launcher's); with only `--listen` it hosts the router itself, so agents on the vehicles'
-computers can `--connect` to it. The first SIGINT ends the mission and lands (run_end stops the
-agents); a second one disarms and exits at once.
+`main(args)` is the command's handler. Zenoh: with `--connect` the station is a client of that
+router (`mosquito router`, or the HIL runner's); with only `--listen` it hosts the router
+itself, so agents on the vehicles' computers can `--connect` to it. The first SIGINT ends the
+mission and lands (run_end stops the agents); a second one stops at once (the Arduinos fall
+back to their failsafe). `--check-links` runs `check_links`, the bench check, instead.
 """
 
 from __future__ import annotations
@@ -111,8 +112,8 @@ def check_links(vcfg) -> int:
 
 
 def main(args) -> int:
-    from agent import wire
     from agent.config import load_scenario
+    from agent.keys import Keys
     from agent.transport import make_config, open_session
     from ground_station.station import Station, StationOptions
 
@@ -124,13 +125,13 @@ def main(args) -> int:
                              {"seed": args.seed} if args.seed is not None else {})
     if args.duration is not None and args.duration <= 0:
         raise ConfigError(f"--duration {args.duration} must be > 0")
-    keys = wire.Keys(args.swarm)
+    keys = Keys(args.swarm)
     if args.connect:
         conf = make_config("client", args.connect, [], args.zenoh_config)
     elif args.listen:
         extra = None
         if getattr(args, "foxglove", None) is not None:  # a frozen viewer must not stall us
-            from logs.foxglove_live import viewer_qos, viewer_zid
+            from agent.transport import viewer_qos, viewer_zid
 
             extra = viewer_qos([viewer_zid(args.swarm, args.foxglove)])
         conf = make_config("router", [], args.listen, args.zenoh_config, extra)
@@ -145,7 +146,7 @@ def main(args) -> int:
     station = viewer = None
     try:
         if getattr(args, "foxglove", None) is not None:  # the live view of the flight
-            from logs.foxglove_live import spawn_viewer, wait_viewer
+            from simulator.viewer import spawn_viewer, wait_viewer
 
             endpoint = args.connect or [_loopback(ep) for ep in args.listen]
             viewer = spawn_viewer(args.swarm, endpoint, args.foxglove, scenario=scenario)
@@ -153,17 +154,8 @@ def main(args) -> int:
             print(f"ground-station: Foxglove live view on ws://127.0.0.1:{args.foxglove}",
                   file=sys.stderr, flush=True)
         station = Station(session, keys, scenario, vcfg, opts)
-        interrupts = []
-
-        def on_signal(*_):
-            interrupts.append(1)
-            if len(interrupts) == 1:
-                station.land("interrupted")
-            else:
-                station.stop()
-
-        signal.signal(signal.SIGINT, on_signal)
-        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, station.interrupt)  # only counts: `run` acts on it
+        signal.signal(signal.SIGTERM, station.interrupt)
         station.open()
         print(f"ground-station: swarm {args.swarm}, {len(vcfg.vehicles)} vehicles, NatNet "
               f"{vcfg.mocap.transport.value} from {vcfg.mocap.server}; waiting for tracking "
@@ -174,7 +166,7 @@ def main(args) -> int:
         if station is not None:
             station.close()
         if viewer is not None:
-            from logs.foxglove_live import stop_viewer
+            from simulator.viewer import stop_viewer
 
             stop_viewer(viewer)
         session.close()

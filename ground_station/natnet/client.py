@@ -9,7 +9,7 @@
   `keepalive_s` (Motive drops silent unicast clients); NAT_CONNECT is repeated until the server
   answers.
 
-Every datagram is parsed by `natnet.parse` with bounds checks; a bad one is dropped and counted
+Every datagram is parsed by `parse.parse` with bounds checks; a bad one is dropped and counted
 by reason (`truncated`, `corrupt`, `oversized`, `unknown_id`, ...) - never a crash. Frames go to
 `on_frame(frame, t_arrival_ns)` on the receiving thread, with `time.perf_counter_ns()` taken
 right after `recvfrom` (the start of the latency the bench measures).
@@ -24,8 +24,15 @@ from collections import Counter
 from collections.abc import Callable
 
 from agent.errors import HardwareError
-from ground_station import natnet, natnet_pack
-from ground_station.natnet import FrameOfData, NatNetError, ServerInfo
+from ground_station.natnet import pack
+from ground_station.natnet.parse import (
+    NAT_DISCONNECT,
+    FrameOfData,
+    NatNetError,
+    ServerInfo,
+    check_version,
+    parse,
+)
 from ground_station.vehicles import MocapConfig, MocapTransport
 
 RECV_BYTES = 65536
@@ -33,7 +40,7 @@ RESTART_GAP = 1000
 """a frame number this far below the last one means Motive restarted, not a late datagram"""
 
 
-class MocapClient:
+class NatNetClient:
     """Receives NatNet frames in a thread; `start`, then `stop`."""
 
     def __init__(self, cfg: MocapConfig, on_frame: Callable[[FrameOfData, int], None],
@@ -95,10 +102,10 @@ class MocapClient:
         while not self._stop.is_set():
             try:
                 if self.server_info is None:
-                    self._cmd.sendto(natnet_pack.connect_request(self.version), self._server())
+                    self._cmd.sendto(pack.connect_request(self.version), self._server())
                     self.counts["connect_sent"] += 1
                 elif not self.multicast:
-                    self._cmd.sendto(natnet_pack.keepalive_request(), self._server())
+                    self._cmd.sendto(pack.keepalive_request(), self._server())
                     self.counts["keepalive_sent"] += 1
                 else:
                     return  # multicast: nothing more to say
@@ -120,7 +127,7 @@ class MocapClient:
             t_arrival = time.perf_counter_ns()
             self.counts["packets"] += 1
             try:
-                msg = natnet.parse(data, self.version)
+                msg = parse(data, self.version)
             except NatNetError as exc:
                 self.counts[f"dropped_{exc.reason}"] += 1
                 self.counts["dropped"] += 1
@@ -136,7 +143,7 @@ class MocapClient:
     def _info(self, info: ServerInfo) -> None:
         self.counts["server_info"] += 1
         try:
-            self.version = natnet.check_version(info.version)
+            self.version = check_version(info.version)
         except NatNetError as exc:
             self.counts["dropped_unsupported_version"] += 1
             self.last_error = str(exc)
@@ -172,7 +179,7 @@ class MocapClient:
         self._stop.set()
         if self._cmd is not None and not self.multicast and self.server_info is not None:
             try:
-                self._cmd.sendto(natnet_pack.packet(natnet.NAT_DISCONNECT, b"\0"),
+                self._cmd.sendto(pack.packet(NAT_DISCONNECT, b"\0"),
                                  self._server())
             except OSError:
                 pass

@@ -1,7 +1,7 @@
 """`mosquito fake-arduino --port PTY_OR_URL [--print]`: the firmware's behaviour, in Python.
 
-An Arduino Nano running `firmware/ppm.c`, emulated behind a real serial port, so the ground
-station's serial side runs unchanged without hardware:
+An Arduino Nano running `ground_station/firmware/ppm.c`, emulated behind a real serial port,
+so the ground station's serial side runs unchanged without hardware:
 
 - `--port pty` creates a pseudo-terminal pair (`os.openpty`), keeps the master end and prints
   the slave's path (the port the ground station opens with `serial.serial_for_url`); any other
@@ -293,5 +293,5 @@ def add_args(parser) -> None:
 if __name__ == "__main__":
     from agent.cli import module_main
 
-    sys.exit(module_main("python -m ground_station.fake_arduino", __doc__.split("\n")[0], add_args,
-                         main, "fake-arduino"))
+    sys.exit(module_main("python -m ground_station.hil.fake_arduino", __doc__.split("\n")[0],
+                         add_args, main, "fake-arduino"))

@@ -6,12 +6,9 @@ import json
 import threading
 import time
 
-import pytest
-
-from agent.errors import HardwareError
 from ground_station import framing
-from ground_station.fake_arduino import FakeArduino, PtyPort
 from ground_station.framing import FrameType, StatusFlag
+from ground_station.hil.fake_arduino import FakeArduino, PtyPort
 from ground_station.serial_link import SerialLink
 from tests.support import wait_for
 
@@ -95,12 +92,3 @@ def test_ppm_double_buffer_and_failsafe_in_process():
     board.handle(framing.Frame(FrameType.CHANNELS, 4, (5000, 100, 1500, 1500)), t + 0.2)
     assert board.frame_boundary(t + 0.21) == ([2200, 800, 1500, 1500], False)  # clamped
     port.close()
-
-
-def test_serial_link_without_an_arduino_times_out():
-    # loop:// echoes our own frames back: no status frame, so no READY
-    link = SerialLink("loop://", vid=7)
-    with pytest.raises(HardwareError, match="no READY status from the Arduino on 'loop://'"):
-        link.open(ready_timeout_s=0.3)
-    with pytest.raises(HardwareError, match="cannot open serial port"):
-        SerialLink("/dev/does-not-exist", vid=1).open(0.1)

@@ -25,11 +25,11 @@ import json
 
 import numpy as np
 
-from agent.config import load_scenario, with_overrides
-from agent.controller import Bodies, MemoryState, decide, params_for
+from agent.config import load_scenario, scenario_toml, with_overrides
+from agent.control import law_params
+from agent.controller import Bodies, MemoryState, decide
 from agent.perception import Phase
 from simulator.batch import run_batch
-from simulator.launcher import scenario_toml
 from simulator.model import WorldModel
 
 SEED = 3
@@ -41,7 +41,7 @@ def reference_swarm(scenario, seed):
     """The plain simulation's swarm: the farthest any guardian got from O before it pursued,
     and the mean speed over guardians and ticks (the world's model, each guardian's decide)."""
     m = WorldModel(scenario, seed)
-    n, law = scenario.swarm.n, params_for(scenario)
+    n, law = scenario.swarm.n, law_params(scenario)
     memory, pursued, r_max, speeds = [MemoryState()] * n, np.zeros(n, bool), 0.0, []
     for _ in range(scenario.ticks):
         pos, vel = m.bodies()
