@@ -9,8 +9,8 @@ Measured in the same run:
   alpha = 0.5, Gamma = 0.9, R_min = 0.3 m, v_max = 1.2 m/s, the sweep's arrival window and
   hold); the outcomes of the reference's seeds are checked to be identical;
 - map: the whole Fig. 5 map, 20 x 20 orbits x 1000 trials (the infeasible orbits of the grey
-  region are skipped), on every core, as `mosquito sweep fig5 --gamma 0.9` runs it. Goal
-  (issue 6): under 60 s on this 2-core machine.
+  region are skipped), on every core, as `mosquito sweep fig5 --gamma 0.9` runs it. Goal:
+  under 60 s on this 2-core machine (for the whole 20 x 20 x 1000 map).
 
 Figures: trials/s, guardian-steps/s (guardian-ticks integrated per second), the engine/reference
 ratio, CPU seconds (process time of this process and its workers), and the map's wall time
@@ -31,6 +31,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.report import Row, report  # noqa: E402
+
 
 def cpu_s() -> float:
     own = resource.getrusage(resource.RUSAGE_SELF)
@@ -50,12 +52,11 @@ def main() -> int:
 
     import numpy as np
 
-    from agent.config import load_scenario
+    from agent.config import load_scenario, with_overrides
     from simulator import batch, reproduce
-    from simulator.sweep import apply_overrides
 
     base = load_scenario("fig5", {"intruder.gamma": a.gamma})
-    sc = apply_overrides(base, reproduce.orbit_cell(base, 0.3, 1.2, reproduce.FIG_HOLD_S))
+    sc = with_overrides(base, reproduce.orbit_cell(base, 0.3, 1.2, reproduce.FIG_HOLD_S))
     n = sc.swarm.n
     print(f"Fig. 5 cell: N = {n}, alpha = {sc.alpha}, Gamma = {a.gamma}, R_min = 0.3 m, "
           f"v_max = 1.2 m/s, dt = {sc.timing.dt} s, hold {sc.timing.capture_hold_s} s; "
@@ -97,6 +98,18 @@ def main() -> int:
           f"(load average now {os.getloadavg()[0]:.1f} on {cores} cores)")
     print(f"max P = {b['p']:.3f} at R_min = {b['r_min']:.3f} m, v_max = {b['v_max']:.3f} m/s "
           f"(eps {b['eps']:.3f}, omega {b['omega']:.3f})")
+    whole = a.grid == 20 and a.trials == 1000
+    report("batch", [
+        Row("engine vs reference", a.engine / t_eng, "trials/s", a.reference / t_ref),
+        Row("engine vs reference", eng.guardian_steps / t_eng, "guardian-steps/s",
+            ref.guardian_steps / t_ref),
+        Row("outcomes of the shared seeds identical", same, goal="identical", met=same),
+        Row(f"Fig. 5 map, {a.grid} x {a.grid} x {a.trials}", wall, "s wall",
+            goal="< 60 s" if whole else "< 60 s at 20 x 20 x 1000",
+            met=wall < 60 if whole else None),
+        Row("Fig. 5 map vs reference", total / wall, "trials/s", a.reference / t_ref),
+        Row("Fig. 5 map, CPU / cores", cpu / cores, "s"),
+    ])
     return 0 if same else 1
 
 

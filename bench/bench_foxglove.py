@@ -12,10 +12,12 @@ hosts), in interleaved repeats of:
   just a stuck client), with and without the router's `viewer_qos` rule (samples to the viewer
   with congestion control DROP; every other kind has it too, as the launcher would).
 
-Goal (issue 8): ticks/s with a connected viewer within 5 % of the baseline. Export: a recorded
-12-agent run of 20 s simulated, `logs.foxglove_export.export`; goal >= 20x simulated time.
+Goal: ticks/s with a connected viewer within 5 % of the baseline. Export: a recorded
+12-agent run of 20 s simulated (`--export-duration`), `logs.foxglove_export.export`; goal >= 20x
+simulated time.
 
     .venv/bin/python bench/bench_foxglove.py [--agents 12] [--duration 10] [--repeat 3] [--sigstop]
+                                             [--export-duration 20]
 """
 
 from __future__ import annotations
@@ -37,9 +39,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agent.transport import free_tcp_port, make_config, open_session  # noqa: E402
-from logs.foxglove_live import viewer_command, viewer_qos, viewer_zid, wait_viewer  # noqa: E402
+from agent.transport import free_tcp_port, make_config, open_session, viewer_qos, viewer_zid  # noqa: E402  # noqa: E402
+from bench.report import Row, report  # noqa: E402
 from simulator.launcher import RunOptions, run  # noqa: E402
+from simulator.viewer import viewer_command, wait_viewer  # noqa: E402
 
 
 class Client(threading.Thread):
@@ -148,12 +151,12 @@ def one_run(kind: str, n: int, duration: float) -> dict:
     return out
 
 
-def export_speed(n: int) -> dict:
+def export_speed(n: int, duration: float = 20.0) -> dict:
     from logs.foxglove_export import export
 
     with tempfile.TemporaryDirectory() as d:
         rec = Path(d) / "run.mcap"
-        run(RunOptions(scenario="fig5", agents=n, seed=1, duration=20.0, record=rec),
+        run(RunOptions(scenario="fig5", agents=n, seed=1, duration=duration, record=rec),
             log=io.StringIO())
         best = None
         for _ in range(3):
@@ -173,6 +176,8 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--sigstop", action="store_true", help="also a SIGSTOPped viewer")
+    ap.add_argument("--export-duration", type=float, default=20.0,
+                    help="simulated seconds of the exported run")
     args = ap.parse_args()
     kinds = ["baseline", "viewer + client", "viewer + stuck client"]
     if args.sigstop:
@@ -190,21 +195,36 @@ def main() -> int:
     print(f"\nlockstep, N = {args.agents}, {args.duration:g} s fig5, {args.repeat} interleaved "
           "repeats; ratio = median over repeats of (this run / that repeat's baseline):")
     print(f"{'':30s}{'ticks/s':>9s}{'ratio':>8s}  agents lost (last repeat)")
+    figures = []
     for kind in kinds:
         m = statistics.median(rates[kind])
         ratio = statistics.median(a / b for a, b in zip(rates[kind], rates["baseline"],
                                                         strict=True))
         print(f"{kind:30s}{m:9.1f}{ratio:8.3f}  {len(extra[kind]['lost'])}")
+        if kind == "baseline":
+            figures.append(Row(f"lockstep, N = {args.agents}, no viewer", m, "ticks/s"))
+            continue
+        goal = "ratio >= 0.95" if kind == "viewer + client" else ""
+        figures.append(Row(f"lockstep, {kind}, vs no viewer", m, "ticks/s",
+                           statistics.median(rates["baseline"]), ratio,
+                           goal, ratio >= 0.95 if goal else None))
     print("goal: viewer + client within 5 % of baseline (ratio >= 0.95)")
     for kind in kinds:
         e = extra.get(kind, {})
         if "viewer_cpu_ms_per_tick" in e or kind == "baseline":
             print(f"CPU per tick ({kind}, last repeat): world + agents "
                   f"{e.get('run_cpu_ms_per_tick')} ms, viewer {e.get('viewer_cpu_ms_per_tick')} ms")
-    ex = export_speed(args.agents)
+    e = extra.get("viewer + client", {})
+    if "viewer_cpu_ms_per_tick" in e:
+        figures.append(Row("viewer CPU per tick vs world + agents", e["viewer_cpu_ms_per_tick"],
+                           "ms", e["run_cpu_ms_per_tick"]))
+    ex = export_speed(args.agents, args.export_duration)
     print(f"\nexport of a {ex['sim_time_s']} s, {args.agents}-agent run: {ex['wall_s']} s "
           f"({ex['speedup']}x simulated time; goal >= 20x), {ex['frames']} frames, "
           f"{ex['in_mb']} MB in, {ex['out_mb']} MB out")
+    figures.append(Row(f"export of a {ex['sim_time_s']:g} s run", ex["speedup"],
+                       "x simulated time", goal=">= 20x", met=ex["speedup"] >= 20))
+    report("foxglove", figures)
     return 0
 
 

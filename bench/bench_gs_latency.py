@@ -13,7 +13,7 @@ on ptys, five vehicles, mocap at 120 Hz (the paper's Fig. 7 chain, minus the rad
   vehicle built in the station -> sticks -> serial (the bare UDP -> serial path).
 
 Interleaved repeats (baseline, agents, baseline, ...); p50 and p99 of every command of every
-repeat. Goal (issue 5): p99 < 2 ms through the agents (the paper's hardware chain added about
+repeat. Goal: p99 < 2 ms through the agents (the paper's hardware chain added about
 170 ms). The figures depend on the machine's load: read them against the baseline.
 
     .venv/bin/python bench/bench_gs_latency.py [--rate 120] [--duration 8] [--repeat 2]
@@ -32,9 +32,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agent.config import load_scenario, with_overrides  # noqa: E402
-from ground_station.hil import Hil  # noqa: E402
-from simulator.launcher import scenario_toml  # noqa: E402
+from agent.config import (  # noqa: E402
+    load_scenario,
+    scenario_toml,  # noqa: E402
+    with_overrides,
+)
+from bench.report import Row, report  # noqa: E402
+from ground_station.hil.runner import Hil  # noqa: E402
 
 GOAL_P99_MS = 2.0
 
@@ -106,6 +110,15 @@ def main() -> int:
               f"({g['n']} commands)")
         print(f"  ratio agents/baseline: p50 {out['p50_ratio']:.1f}x  p99 {out['p99_ratio']:.1f}x;"
               f" goal p99 < {GOAL_P99_MS} ms: {'met' if out['goal_met'] else 'NOT met'}")
+    b, g = out["baseline"], out["agents"]
+    rows = [Row("commands timed (none recorded)", 0, "commands")]
+    if b and g:
+        what = f"NatNet -> serial, {a.vehicles} vehicles, {a.rate:g} Hz"
+        rows = [Row(f"{what}, p50 vs no agents", g["p50_ms"], "ms", b["p50_ms"]),
+                Row(f"{what}, p99 vs no agents", g["p99_ms"], "ms", b["p99_ms"],
+                    goal=f"p99 < {GOAL_P99_MS} ms", met=out["goal_met"]),
+                Row("commands timed through the agents", g["n"], "commands")]
+    report("gs_latency", rows, file=sys.stderr if a.json else None)
     return 0
 
 

@@ -11,7 +11,7 @@ For each N in (4, 12, 24, 50) by default:
   the central force of eq. (9) alone instead of perception + eq. (13)): what the transport and
   the runtime cost without the control law.
 
-Goals (issue 3): N = 12 at least as fast as the naive barrier; N = 50 at >= 50 ticks/s.
+Goals: N = 12 at least as fast as the naive barrier; N = 50 at >= 50 ticks/s.
 
     .venv/bin/python bench/bench_lockstep.py [--agents 4 12 24 50] [--ticks 600] [--repeat 1]
 """
@@ -32,6 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from agent.transport import free_tcp_port, make_config, open_session  # noqa: E402
+from bench.report import Row, report  # noqa: E402
 from simulator.launcher import RunOptions, run  # noqa: E402
 
 NULL_LAW = (str(ROOT / "bench" / "null_law_agent.py"),)
@@ -93,6 +94,7 @@ def main() -> int:
           "| runtime, bare eq. (9), ticks/s | bare / naive |")
     print("|---|---|---|---|---|---|")
     rows = {}
+    figures = []
     for n in a.agents:
         ticks = a.ticks if n <= 12 else max(150, a.ticks * 12 // n)
         best_rt = best_nv = best_null = 0.0
@@ -103,6 +105,14 @@ def main() -> int:
             best_nv = max(best_nv, naive(n, ticks)["ticks_per_s"])
             best_null = max(best_null, runtime(n, ticks, NULL_LAW)["ticks_per_s"])
         rows[n] = (best_rt, best_nv)
+        goal, met = "", None
+        if n == 12:
+            goal, met = "ratio >= 1", best_rt >= best_nv
+        elif n == 50:
+            goal, met = ">= 50 ticks/s", best_rt >= 50
+        figures += [Row(f"runtime vs naive barrier, N = {n}", best_rt, "ticks/s", best_nv,
+                        goal=goal, met=met),
+                    Row(f"bare eq. (9) vs naive barrier, N = {n}", best_null, "ticks/s", best_nv)]
         print(f"| {n} | {best_rt:.0f} | {best_nv:.0f} | {best_rt / best_nv:.2f} | "
               f"{best_null:.0f} | {best_null / best_nv:.2f} |", flush=True)
     if 12 in rows:
@@ -112,6 +122,7 @@ def main() -> int:
     if 50 in rows:
         print(f"goal N = 50: {rows[50][0]:.0f} ticks/s >= 50: "
               f"{'met' if rows[50][0] >= 50 else 'NOT met'}")
+    report("lockstep", figures)
     return 0
 
 

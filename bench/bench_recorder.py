@@ -10,7 +10,7 @@ consumer process (client):
 
 Figures: samples received per second (first to last receive time), loss (sent - received, must
 be 0), the recorder's queue high-water mark (a writer that keeps up keeps it small) and the
-ratio recorder / baseline. Goal (issue 4): >= 50,000 msg/s written with zero loss.
+ratio recorder / baseline. Goal: >= 50,000 msg/s written with zero loss.
 
     .venv/bin/python bench/bench_recorder.py [--publishers 4] [--messages 100000] [--repeat 1]
 """
@@ -30,6 +30,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.report import Row, report  # noqa: E402
+
 SIZE = 100
 
 
@@ -46,10 +48,10 @@ def payload(i: int, pid: int) -> bytes:
 def publisher(args) -> int:
     import zenoh
 
-    from agent import wire
+    from agent.keys import Keys
     from agent.transport import make_config, open_session
 
-    keys = wire.Keys(args.swarm)
+    keys = Keys(args.swarm)
     s = open_session(make_config("client", connect=[args.connect]))
     try:
         pubs = [s.declare_publisher(keys.status(args.id * 8 + k),
@@ -78,7 +80,7 @@ def publisher(args) -> int:
 def counter(args) -> int:
     import zenoh
 
-    from agent import wire
+    from agent.keys import Keys
     from agent.transport import make_config, open_session
 
     stats = {"n": 0, "first": None, "last": None}
@@ -94,7 +96,7 @@ def counter(args) -> int:
     stop = {"now": False}
     signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
     s = open_session(make_config("client", connect=[args.connect]))
-    keys = wire.Keys(args.swarm)
+    keys = Keys(args.swarm)
     sub = s.declare_subscriber(keys.all(), zenoh.handlers.Callback(on))
     token = s.liveliness().declare_token(keys.alive("recorder", 0))
     while not stop["now"]:
@@ -130,7 +132,7 @@ def _line(p: subprocess.Popen, key: str) -> dict:
 def trial(kind: str, publishers: int, messages: int, out: Path) -> dict:
     from collections import Counter
 
-    from agent import wire
+    from agent.keys import Keys
     from agent.transport import free_tcp_port, make_config, open_session
     from tests.support import unique_swarm
 
@@ -138,7 +140,7 @@ def trial(kind: str, publishers: int, messages: int, out: Path) -> dict:
     swarm = unique_swarm("bench")
     router = open_session(make_config("router", listen=[ep]))
     seen: Counter = Counter()
-    router_sub = router.declare_subscriber(wire.Keys(swarm).all(), lambda s: seen.update("n"))
+    router_sub = router.declare_subscriber(Keys(swarm).all(), lambda s: seen.update("n"))
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     kw = dict(stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env,
               start_new_session=True)
@@ -150,7 +152,7 @@ def trial(kind: str, publishers: int, messages: int, out: Path) -> dict:
     consumer = subprocess.Popen(cmd, **kw)
     pubs = []
     try:
-        key = wire.Keys(swarm).alive("recorder", 0)
+        key = Keys(swarm).alive("recorder", 0)
         deadline = time.monotonic() + 30
         while not any(r.ok is not None for r in router.liveliness().get(key, timeout=1.0)):
             if time.monotonic() > deadline:
@@ -231,6 +233,14 @@ def main() -> int:
           f"{max(r['queue_high_water'] for r in rec):,}")
     print(f"ratio recorder/baseline {best / max(base):.2f}; goal >= 50,000 msg/s with zero loss: "
           f"{'met' if best >= 50_000 and all(r['lost'] == 0 for r in rec) else 'NOT met'}")
+    lost = sum(r["lost"] for r in rec)
+    report("recorder", [
+        Row(f"recorder vs bare subscriber, {args.publishers} x {args.messages:,}", best,
+            "msg/s", max(base), goal=">= 50,000 msg/s, zero loss",
+            met=best >= 50_000 and lost == 0),
+        Row("samples lost by the recorder", lost, "samples", goal="0", met=lost == 0),
+        Row("recorder queue high water", max(r["queue_high_water"] for r in rec), "samples"),
+    ])
     return 0
 
 

@@ -4,13 +4,13 @@ Records the run with the real runtime (`mosquito run --scenario fig5 --agents 12
 --record`), unless `--log PATH` names one, then times, in this process:
 
 - read: scanning the file and iterating every message (the floor of any log command);
-- decode: decoding and indexing the pose cells, clocks, commands and events (`load_run`);
+- decode: decoding and indexing the pose cells, clocks, commands and events (`logs.run.Run`);
 - agents: `agent.controller.decide` again for every command (36,000 at 50 Hz x 12 x 60 s);
 - world: `simulator.model.WorldModel` stepped through the 3,000 ticks, every pose cell compared;
 - verify: the whole `mosquito verify`, with 1 worker and with 2 (forked) workers.
 
 Figures: wall seconds, the speed-up over real time (60 s / wall), microseconds per re-executed
-command. Goal (issue 4): >= 50x faster than real time.
+command. Goal: >= 50x faster than real time.
 
     .venv/bin/python bench/bench_verify.py [--log PATH] [--agents 12] [--duration 60]
 """
@@ -27,6 +27,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from bench.report import Row, report  # noqa: E402
 
 
 def timed(fn, *args, **kw):
@@ -50,7 +52,19 @@ def main() -> int:
     args = ap.parse_args()
 
     from logs.reader import open_log
-    from logs.verify import _run_facts, check_agent, check_world, load_run, verify
+    from logs.run import Run
+    from logs.verify import VERIFIED, _run_facts, cell_bodies, check_agent, check_world, verify
+
+    def load_run(log) -> Run:
+        run = Run(log)
+        run.load(*VERIFIED)
+        _ = run.pose_cells, run.clocks, run.commands_by_guardian  # the indexes verify uses
+        return run
+
+    def check_agents(run: Run, scenario) -> list[dict]:
+        bodies = cell_bodies(run)
+        return [check_agent(g, run.commands_by_guardian[g], run, bodies, scenario)
+                for g in sorted(run.commands_by_guardian)]
 
     with tempfile.TemporaryDirectory() as tmp:
         path = args.log
@@ -64,12 +78,11 @@ def main() -> int:
         sim_s = None
         n, t_read, _ = timed(lambda: sum(1 for _ in log.messages()))
         run, t_dec, c_dec = timed(load_run, log)
-        scenario, seed, mode, _ = _run_facts(log, run)
+        scenario, seed, mode, _ = _run_facts(run)
         ticks = max(run.clocks) + 1 if run.clocks else 0
         sim_s = ticks * scenario.timing.dt
-        cmds = sum(len(v) for v in run.cmds.values())
-        _, t_agents, c_agents = timed(lambda: [check_agent(g, run.cmds[g], run, scenario)
-                                               for g in sorted(run.cmds)])
+        cmds = sum(len(v) for v in run.commands_by_guardian.values())
+        _, t_agents, c_agents = timed(check_agents, run, scenario)
         _, t_world, c_world = timed(check_world, run, scenario, int(seed))
         r1, t_v1, c_v1 = timed(verify, open_log(path), 1)
         r2, t_v2, _ = timed(verify, open_log(path), 2)
@@ -90,6 +103,16 @@ def main() -> int:
     best = min(t_v1, t_v2)
     print(f"verify is {sim_s / best:.1f}x faster than real time; goal 50x: "
           f"{'met' if sim_s / best >= 50 else 'NOT met'}")
+    t_base = t_open + t_read
+    report("verify", [
+        Row("read every message (baseline)", t_base, "s"),
+        Row("verify, 1 worker, vs read", t_v1, "s", t_base),
+        Row("verify, 2 workers, vs 1 worker", t_v2, "s", t_v1),
+        Row("agents: decide again", t_agents / cmds * 1e6, "us/command"),
+        Row("world: WorldModel again", t_world / ticks * 1e6, "us/tick"),
+        Row(f"verify speed, best, {sim_s:.0f} s run", sim_s / best, "x real time",
+            goal=">= 50x", met=sim_s / best >= 50),
+    ])
     return 0
 
 

@@ -34,6 +34,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.report import Row, report  # noqa: E402
+
 
 def rss_kb(pid: int) -> int | None:
     try:
@@ -81,22 +83,21 @@ def slope_kb_per_min(series: list[tuple[float, int]], skip: float) -> float | No
 
 def losses(rec: Path, summary: dict) -> dict:
     """Published (by the senders' own counts) minus recorded, per key class and agent."""
-    from agent import wire
+    from agent.messages import decode
     from logs.reader import open_log
 
     log = open_log(rec)
-    keys = wire.Keys(summary["swarm"])
     counts: Counter[str] = Counter()
     stamps_clock: dict[int, int] = {}
     last_cmd: dict[int, int] = {}
     for topic, args, msg in log.wire_messages():
         if topic == "cmd":
             counts[f"cmd/{args[0]}"] += 1
-            c = wire.decode("cmd", msg.data)
+            c = decode("cmd", msg.data)
             last_cmd[c.tick] = max(last_cmd.get(c.tick, 0), c.stamp)
         elif topic == "clock":
             counts["clock"] += 1
-            stamps_clock[wire.decode("clock", msg.data).tick] = msg.publish_time
+            stamps_clock[decode("clock", msg.data).tick] = msg.publish_time
         elif topic in ("pose", "event"):
             counts[topic] += 1
     out = {}
@@ -108,9 +109,26 @@ def losses(rec: Path, summary: dict) -> dict:
                        if k in last_cmd])
     clock_t = np.array([stamps_clock[k] for k in sorted(stamps_clock)], dtype=float)
     period = np.diff(clock_t) / 1e6
-    del keys
     return {"lost": out, "tick_answer_ms": answer, "period_ms": period,
             "messages": int(log.message_count)}
+
+
+def key_figures(result: dict) -> list[Row]:
+    """The soak's rows for the benchmark table: loss, tick times, the steepest late RSS slope."""
+    a, p = result["tick_answer_ms"], result["tick_period_ms"]
+    slopes = {name: r["late_slope_kb_per_min"] for name, r in result["rss"].items()
+              if r["late_slope_kb_per_min"] is not None}
+    worst = max(slopes, key=slopes.get) if slopes else None
+    return [
+        Row(f"lost between publishers and the MCAP, {result['wall_s']:.0f} s", result["total_lost"],
+            "samples", goal="0", met=result["total_lost"] == 0),
+        Row("agents lost", len(result["agents_lost"]), "agents", goal="0",
+            met=not result["agents_lost"]),
+        Row("tick answer p99 (clock -> last command)", a["p99"], "ms"),
+        Row("tick period p99 vs dt", p["p99"], "ms", p["dt"]),
+        Row(f"steepest RSS slope, 2nd half ({worst or 'n/a'})",
+            slopes[worst] if worst else None, "kB/min"),
+    ]
 
 
 def main() -> int:
@@ -168,6 +186,7 @@ def main() -> int:
     }
     if args.json:
         print(json.dumps(result))
+        report("soak", key_figures(result), file=sys.stderr)
         return 0
     print(f"soak: {args.agents} agents, {args.scenario}, real time, {wall:.0f} s wall, "
           f"{result['ticks']} ticks, {result['recorded_messages']} messages recorded "
@@ -187,6 +206,7 @@ def main() -> int:
         print(f"    {name:16s} {r['first_kb']:8d} -> {r['last_kb']:8d}  "
               f"{'n/a' if sl is None else f'{sl:+8.1f}'}  "
               f"{'n/a' if late is None else f'{late:+8.1f}'}")
+    report("soak", key_figures(result))
     return 0
 
 
