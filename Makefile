@@ -12,7 +12,7 @@ OUT    ?= out/demo
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,dask,foxglove]'
+	$(PY) -m pip install --quiet -e '.[all]'
 	touch $(STAMP)
 
 # The main job: a 12-guardian fig5 swarm as real processes over Zenoh, recorded to MCAP, then

@@ -1,32 +1,48 @@
-"""The `mosquito` command line: one entry point, subcommands registered by each package.
+"""The `mosquito` command line: one entry point; each package registers its own subcommands.
 
-Each package keeps its own subcommands in modules (`*_cmd.py`, `commands.py`) with a
-`register(subparsers)` function, so the CLI is assembled here without this module knowing their
-options. A subcommand's handler
-takes the parsed `argparse.Namespace` and returns an exit code. Errors derived from
-`MosquitoError` become one line on stderr and exit code 2; nothing else prints a traceback for a
-user mistake.
+Every package of the distribution has one `commands.py` whose `register(subparsers)` adds its
+subcommands and points each at a handler in a domain module. They are found through the
+`mosquito.commands` entry-point group (pyproject.toml), so this module imports no other package
+of the project: a package whose code is not installed, or a plug-in distribution that adds
+commands, is simply there or not. A handler takes the parsed `argparse.Namespace` and returns an
+exit code; errors derived from `MosquitoError` become one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Callable, Sequence
+from importlib.metadata import EntryPoint, entry_points
 
 from agent import __version__
 from agent.errors import MosquitoError
 
-#: packages whose `commands.register(subparsers)` adds subcommands, in help order
-COMMAND_MODULES = (
-    "agent.theory_cmd",  # theory
-    "simulator.run_cmd",  # run, world, agent, router, param
-    "simulator.sweep_cmd",  # sweep fig5 | fig6 | testbed
-    "logs.commands",  # record, replay, verify, analyze, plot, info
-    "logs.foxglove_cmd",  # export, animate
-    "ground_station.commands",  # ground-station, fake-motive, fake-arduino, hil
-)
+#: the entry-point group whose members are `register(subparsers)` functions
+GROUP = "mosquito.commands"
+#: help order of the built-in packages; other registrations follow by name
+ORDER = ("agent", "simulator", "logs", "ground_station")
+
+
+def _registrations() -> list[EntryPoint]:
+    found = {ep.name: ep for ep in entry_points(group=GROUP)}
+    if not found:
+        raise MosquitoError(
+            f"no '{GROUP}' entry points: mosquito-swarm is not installed in this Python "
+            f"({sys.executable}); run `pip install -e .` in the source tree")
+    rank = {name: i for i, name in enumerate(ORDER)}
+    return sorted(found.values(), key=lambda ep: (rank.get(ep.name, len(ORDER)), ep.name))
+
+
+def _load(ep: EntryPoint) -> Callable | None:
+    """The register function, or None when the package it lives in is not installed."""
+    try:
+        return ep.load()
+    except ModuleNotFoundError as exc:
+        package = ep.module.split(".")[0]
+        if exc.name is not None and exc.name.split(".")[0] == package:
+            return None  # that package is absent: leave its commands out
+        raise
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,14 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"mosquito-swarm {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:  # that package has no commands yet
-                continue
-            raise
-        module.register(sub)
+    for ep in _registrations():
+        register = _load(ep)
+        if register is not None:
+            register(sub)
     return parser
 
 
@@ -74,7 +86,11 @@ def module_main(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()
+    except MosquitoError as exc:
+        print(f"mosquito: error: {exc}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     try:
         return int(args.handler(args) or 0)
