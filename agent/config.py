@@ -17,9 +17,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import functools
-import json
 import math
-import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -561,56 +559,22 @@ def scenario_toml(scenario: Scenario) -> str:
 
 
 def toml_text(data: Mapping[str, Any]) -> str:
-    """TOML text of plain data that `tomllib` reads back as equal data: root values first, then
-    each table (nested ones as ``[a.b]``) and list of tables (``[[a]]``) in order. Values are
-    booleans, numbers, strings and lists of them (inline); None is left out, as `to_dict`
-    leaves it out. Raises ConfigError for anything else."""
-    return "\n".join(_toml_table((), data, "")) + "\n"
+    """TOML text of plain data that `tomllib` reads back as equal data (written by tomli-w).
+    None is left out, as `to_dict` leaves it out; enums are written as their values. Raises
+    ConfigError for a value TOML cannot hold."""
+    import tomli_w
+
+    try:
+        return tomli_w.dumps(_toml_ready(data))
+    except TypeError as exc:
+        raise ConfigError(f"cannot write this to TOML: {exc}") from None
 
 
-def _toml_table(path: tuple[str, ...], table: Mapping[str, Any], header: str) -> list[str]:
-    lines = [header] if header else []
-    lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in table.items()
-              if v is not None and not _is_table(v) and not _is_table_list(v)]
-    for k, v in table.items():
-        sub = (*path, _toml_key(k))
-        if _is_table(v):
-            lines += ["", *_toml_table(sub, v, f"[{'.'.join(sub)}]")]
-        elif _is_table_list(v):
-            for item in v:
-                lines += ["", *_toml_table(sub, item, f"[[{'.'.join(sub)}]]")]
-    return lines
-
-
-def _is_table(v: Any) -> bool:
-    return isinstance(v, Mapping)
-
-
-def _is_table_list(v: Any) -> bool:
-    return isinstance(v, list | tuple) and bool(v) and all(isinstance(x, Mapping) for x in v)
-
-
-def _toml_key(k: Any) -> str:
-    k = str(k)
-    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else _toml_string(k)
-
-
-def _toml_string(v: str) -> str:
-    return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, enum.Enum):
-        return _toml_value(v.value)
-    if isinstance(v, int | float):
-        return repr(v)
-    if isinstance(v, str):
-        return _toml_string(v)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+def _toml_ready(v: Any) -> Any:
     if isinstance(v, Mapping):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()
-                               if x is not None) + "}"
-    raise ConfigError(f"cannot write {v!r} to TOML")
+        return {str(k): _toml_ready(x) for k, x in v.items() if x is not None}
+    if isinstance(v, list | tuple):
+        return [_toml_ready(x) for x in v]
+    if isinstance(v, enum.Enum):
+        return v.value
+    return v

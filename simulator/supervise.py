@@ -1,6 +1,6 @@
 """The one process supervisor: start children, wait for their liveliness tokens, stop them.
 
-    child = Child(name, ["-m", module, *args], log_dir, env=None)  # or start(name, module, ...)
+    child = Child(name, ["-m", module, *args], log_dir, env=None)
     tokens = Tokens(session, keys)           # alive/** of one swarm, through a ring channel
     tokens.wait([keys.alive("world", 0)], "the world", timeout, watch=[child], poll=None)
     wait_until(done, what, timeout, watch, poll=None, prefix="")   # any readiness predicate
@@ -84,12 +84,6 @@ class Child:
             return "\n".join(self.err_path.read_text(errors="replace").splitlines()[-lines:])
         except OSError:
             return ""
-
-
-def start(name: str, module: str, args: Sequence[str], log_dir: Path,
-          env: dict[str, str] | None = None) -> Child:
-    """`python -m module args...` as a supervised child."""
-    return Child(name, ["-m", module, *args], log_dir, env)
 
 
 def stop_all(children: Iterable[Child], grace: float = GRACE_S) -> list[int | None]:

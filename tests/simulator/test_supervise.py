@@ -12,7 +12,7 @@ import pytest
 from agent.errors import RunError
 from agent.keys import Keys
 from agent.transport import make_config, open_session
-from simulator.supervise import Child, Tokens, start, stop_all, stop_process, wait_until
+from simulator.supervise import Child, Tokens, stop_all, stop_process, wait_until
 from tests.support import endpoint, pid_alive, wait_for
 
 
@@ -38,8 +38,8 @@ def test_a_world_is_ready_on_its_token_and_stops_with_its_group(router, swarm_na
     session, ep = router
     keys = Keys(swarm_name)
     tokens = Tokens(session, keys)
-    world = start("world", "simulator", ["--swarm", swarm_name, "--config", "static",
-                                         "--connect", ep], tmp_path)
+    world = Child("world", ["-m", "simulator", "--swarm", swarm_name, "--config", "static",
+                  "--connect", ep], tmp_path)
     try:
         assert os.getpgid(world.pid) == world.pid  # its own session, its own group
         tokens.wait([keys.alive("world", 0)], "the world", 60.0, [world])
