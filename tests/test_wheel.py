@@ -48,7 +48,7 @@ def venv(tmp_path_factory):
 def test_the_wheel_without_extras_runs_records_and_verifies_a_swarm(venv):
     tmp, bin_ = venv
     listed = _run([str(bin_ / "python"), "-m", "pip", "list", "--format", "json"])
-    names = {p["name"].lower() for p in json.loads(listed.stdout)}
+    names = {p["name"].lower().replace("_", "-") for p in json.loads(listed.stdout)}
     assert {"eclipse-zenoh", "numpy", "msgpack", "pyserial", "mcap", "tomli-w"} <= names
     assert not names & set(EXTRAS_ONLY), names & set(EXTRAS_ONLY)
 
