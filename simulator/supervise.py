@@ -9,7 +9,9 @@
 
 A `Child` is `[sys.executable, *args]` in its own session (process group), stdin from
 /dev/null, stdout and stderr in `log_dir/<name>.out` and `.err` (`json_lines()`,
-`stderr_tail()`), PYTHONUNBUFFERED=1 and `env` on top of the environment. `Tokens.drain()`
+`stderr_tail()`), PYTHONUNBUFFERED=1 and `env` on top of the environment, and this process as
+its lifeline parent (`agent.lifeline`: a child whose main calls `lifeline.install()` ends
+within seconds of this process's death, whatever killed it). `Tokens.drain()`
 empties its ring channel into `tokens.present`; `wait_until` polls its own channel (and `poll`)
 every 20 ms and raises RunError when a watched child exits first or `timeout` [s] passes.
 """
@@ -28,6 +30,7 @@ from typing import Any, TypeVar
 
 from agent.errors import RunError
 from agent.keys import Keys
+from agent.lifeline import child_env
 
 GRACE_S = 5.0
 """how long a child may take to exit after SIGINT before its group is killed [s]"""
@@ -46,7 +49,7 @@ class Child:
         self.name = name
         self.out_path = log_dir / f"{name}.out"
         self.err_path = log_dir / f"{name}.err"
-        env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
+        env = child_env(dict(os.environ, PYTHONUNBUFFERED="1", **(env or {})))
         with open(self.out_path, "wb") as out, open(self.err_path, "wb") as err:
             self.proc = subprocess.Popen([sys.executable, *args], stdout=out, stderr=err,
                                          stdin=subprocess.DEVNULL, start_new_session=True,
