@@ -15,7 +15,7 @@ import sys
 from collections.abc import Callable, Sequence
 from importlib.metadata import EntryPoint, entry_points
 
-from agent import __version__
+from agent import __version__, lifeline
 from agent.errors import MosquitoError
 
 #: the entry-point group whose members are `register(subparsers)` functions
@@ -74,6 +74,7 @@ def module_main(
     """A `python -m PACKAGE.MODULE` entry point under the same rule as `mosquito`: parse with
     `add_args`, run `handler(args)`; a MosquitoError becomes one line `LABEL: error: ...` on
     stderr and exit code 2."""
+    lifeline.install()  # started by a supervisor: end with it (a no-op when started by hand)
     parser = argparse.ArgumentParser(prog=prog, description=description)
     add_args(parser)
     args = parser.parse_args(argv)
@@ -86,6 +87,7 @@ def module_main(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    lifeline.install()
     try:
         parser = build_parser()
     except MosquitoError as exc:
