@@ -4,11 +4,15 @@ Whoever owns the poses (the world in simulation, the ground station with motion 
 one `PoseServer` per session. For every tick or mocap frame k:
 
 1. `publish(k, t, cells, live)` stores the frame, puts one `PoseCell` per occupied cell on
-   `Keys.pose(cx, cy)` (a publisher per cell, declared on first use and undeclared once its cell
-   has been empty for `history` frames: a body that flies away, like the intruder after its
-   pass, would otherwise leave a publisher per cell it crossed, in this process and in the
-   router, for ever), then one `Clock` listing the occupied cells (and, in lockstep, the
-   guardians the world waits for);
+   `Keys.pose(cx, cy)`, then one `Clock` listing the occupied cells (and, in lockstep, the
+   guardians the world waits for). The first `MAX_PUBLISHERS` cells used get a declared
+   publisher each, kept until `close()`; any further cell (a body that flew far away, like the
+   intruder after its pass) is put through the session. Publishers are never undeclared while
+   the server runs: in eclipse-zenoh 1.10 every declare/undeclare leaves a key-expression
+   mapping behind in the session (each declaration then scans them all), and after 65,535 of
+   them the next declaration spins for ever. Undeclaring cells that had been empty for a
+   while hung the world of a 60-minute soak after 49 minutes (docs/deployment.md, "Soak");
+   the bytes on the wire are the same either way;
 2. a queryable on `Keys.pose_all()` answers fetches for the last `history` frames (see
    `agent.keys.fetch_parameters`): an agent that jumped beyond its subscribed cells, or that
    looks for itself at start-up, gets exactly the cells it needs, and counts them.
@@ -31,6 +35,9 @@ from agent.errors import WireError
 from agent.keys import Keys, parse_fetch_parameters
 from agent.messages import Clock, PoseCell, encode
 
+MAX_PUBLISHERS = 256
+"""declared publishers per server at most (the cells used first); beyond, `Session.put`"""
+
 
 class PoseServer:
     """Publishes pose frames cell by cell and serves recent frames to fetches."""
@@ -45,9 +52,7 @@ class PoseServer:
         self.fetches: Counter[str] = Counter()
         """fetches answered: "cells" (cells sent), "body", "unknown_tick", "bad" """
         self._pubs: dict[Cell, zenoh.Publisher] = {}
-        self._last_used: dict[Cell, int] = {}
         """cell -> the last frame published on it (publishers of cells long empty go)"""
-        self._frame_no = 0
         self._frames: OrderedDict[int, tuple[float, dict[Cell, bytes], dict[int, Cell]]]
         self._frames = OrderedDict()
         self._lock = threading.Lock()
@@ -56,13 +61,16 @@ class PoseServer:
         self._queryable = session.declare_queryable(
             keys.pose_all(), zenoh.handlers.Callback(self._on_query, indirect=False))
 
-    def _publisher(self, cell: Cell) -> zenoh.Publisher:
+    def _put(self, cell: Cell, payload: bytes) -> None:
         pub = self._pubs.get(cell)
-        if pub is None:
-            pub = self.session.declare_publisher(
+        if pub is None and len(self._pubs) < MAX_PUBLISHERS:
+            pub = self._pubs[cell] = self.session.declare_publisher(
                 self.keys.pose(*cell), congestion_control=zenoh.CongestionControl.BLOCK)
-            self._pubs[cell] = pub
-        return pub
+        if pub is not None:
+            pub.put(payload)
+        else:
+            self.session.put(self.keys.pose(*cell), payload,
+                             congestion_control=zenoh.CongestionControl.BLOCK)
 
     def serve(self, tick: int, t: float, cells: Iterable[PoseCell]) -> dict[Cell, bytes]:
         """Store a frame for fetches (without publishing it); return its cell payloads."""
@@ -78,16 +86,9 @@ class PoseServer:
                 live: Iterable[int] = ()) -> Clock:
         """Store, publish every cell of the frame, then its clock; return the clock sent."""
         payloads = self.serve(tick, t, cells)
-        self._frame_no += 1
         for cell, payload in payloads.items():
-            self._publisher(cell).put(payload)
-            self._last_used[cell] = self._frame_no
+            self._put(cell, payload)
         self.published["pose"] += len(payloads)
-        if len(self._pubs) > 2 * len(payloads) + 16:  # cheap test first, then the sweep
-            old = [c for c, k in self._last_used.items() if k <= self._frame_no - self.history]
-            for c in old:
-                self._pubs.pop(c).undeclare()
-                del self._last_used[c]
         clock = Clock(src=self.src, tick=int(tick), t=float(t),
                            cells=tuple(sorted(payloads)), live=tuple(int(i) for i in live))
         self._clock_pub.put(encode(clock))
