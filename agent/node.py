@@ -117,6 +117,8 @@ class AgentNode:
         self._subs: dict[Cell, zenoh.Subscriber] = {}
         self._fixed: list = []
         self.end_reason = ""
+        self._router_up = True
+        """whether the session had a router at the last idle check (`_watch_router`)"""
         self.faults = faults or FaultPlan()
         self._fault_dropped: dict[int, set[Cell]] = {}
         """tick -> cells whose sample a drop fault took (under the lock)"""
@@ -447,6 +449,24 @@ class AgentNode:
             self._signal_if_ready()
         return None
 
+    def _watch_router(self) -> None:
+        """(idle: no tick for a second) Say when the router is lost and when it is back.
+
+        Zenoh reconnects a client by itself and re-declares its subscribers and token
+        (`agent.transport.CLIENT_RETRY`); meanwhile no tick arrives, so no command goes out,
+        and the pose source's side holds this vehicle's failsafe (docs/runtime.md, "Who ends
+        with whom")."""
+        up = bool(self.session.info.routers_zid())
+        if up == self._router_up:
+            return
+        self._router_up = up
+        if up:
+            print(f"agent {self.gid}: router back, answering ticks again", file=self.log,
+                  flush=True)
+        else:
+            print(f"agent {self.gid}: router lost: no ticks, no commands (failsafe on the pose "
+                  f"source's side); reconnecting", file=self.log, flush=True)
+
     def run(self) -> dict[str, int]:
         """Locate, subscribe, announce readiness, then act on every tick until stopped."""
         self._declare_fixed()
@@ -463,8 +483,11 @@ class AgentNode:
                 try:
                     item = self.q.get(timeout=self._late_cells() or 1.0)
                 except queue.Empty:
+                    self._watch_router()
                     continue
                 running = self._handle(item)
+                if not self._router_up:  # ticks again: say so once
+                    self._watch_router()
         finally:
             self.publish_status()
             token.undeclare()

@@ -8,7 +8,10 @@ Topology: one Zenoh router is the hub (the `mosquito run` launcher hosts it on l
 `mosquito router`, `serve_router` here, runs one for several machines); every other process is
 a client that connects to it. Peers behind a router exchange nothing and peers that listen
 gossip into a full mesh that bypasses access control, so clients it is (see
-docs/architecture.md).
+docs/architecture.md). A client waits up to 10 s for its router when it opens; once open, it
+outlives its router: Zenoh retries the endpoint every `CLIENT_RETRY` period until a router
+answers again and re-declares the client's subscribers and tokens (docs/runtime.md, "Who ends
+with whom").
 
 Secure profile (`agent.security`): a process's credentials are a JSON Zenoh config fragment
 (its usrpwd user and password, the CA for `tls/` endpoints; the router's holds the access
@@ -40,6 +43,9 @@ VIEWER_PORT = 8765
 """the live Foxglove viewer's default WebSocket port"""
 VIEWER_HOST = "127.0.0.1"
 """the address the live Foxglove viewer serves on by default"""
+CLIENT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
+"""how often a client tries its router again, while opening and after the router was lost
+(Zenoh's default backs off to 4 s: a vehicle would wait up to 4 s after its router is back)"""
 
 
 def add_transport_args(parser: argparse.ArgumentParser) -> None:
@@ -89,7 +95,8 @@ def make_config(
         "connect/endpoints": list(connect or []),
     })
     if mode == "client":
-        settings["connect/timeout_ms"] = 10_000
+        settings["connect/timeout_ms"] = 10_000  # opening: wait this long for the router
+        settings["connect/retry"] = CLIENT_RETRY  # after a lost router: retry forever, this fast
         settings["listen/endpoints"] = []
     settings.update(extra or {})
     for path, value in settings.items():

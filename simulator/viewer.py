@@ -1,7 +1,7 @@
 """Starting the live Foxglove viewer (`python -m logs.foxglove_live`) from another command.
 
     add_foxglove_arg(parser)                       # --foxglove [PORT]
-    proc = spawn_viewer(swarm, connect, port, scenario=...)
+    proc = spawn_viewer(swarm, connect, port, scenario=...)   # ends with this process
     wait_viewer(session, swarm, proc=proc)         # its liveliness token alive/viewer/0
     stop_viewer(proc)                              # SIGINT, wait, SIGKILL (simulator.supervise)
 
@@ -21,6 +21,7 @@ from typing import Any
 
 from agent.errors import TransportError
 from agent.keys import Keys
+from agent.lifeline import child_env
 from agent.transport import VIEWER_HOST, VIEWER_PORT
 from simulator.supervise import stop_process
 
@@ -67,12 +68,16 @@ def spawn_viewer(swarm: str, connect: Sequence[str] | str, port: int = VIEWER_PO
     `scenario`: a preset name, a TOML path or a `Scenario`, for the rho_p / rho_a rings
     (default: fig5's).
     Wait for it with `wait_viewer` (its liveliness token); stop it with SIGINT (or
-    `stop_viewer`). `popen_kw` go to `subprocess.Popen` (e.g. `start_new_session=True`).
+    `stop_viewer`). `popen_kw` go to `subprocess.Popen` (e.g. `start_new_session=True`); its
+    `env` (default: this environment) names this process as the viewer's lifeline parent, so
+    the viewer ends within seconds of this process, whatever kills it (`agent.lifeline`).
     """
     connect = [connect] if isinstance(connect, str) else list(connect)
     if not connect:
         raise TransportError("the Foxglove viewer needs a --connect endpoint (the run's router)")
-    return subprocess.Popen(viewer_command(swarm, connect, port, host, scenario), **popen_kw)
+    env = child_env(popen_kw.pop("env", None))
+    return subprocess.Popen(viewer_command(swarm, connect, port, host, scenario), env=env,
+                            **popen_kw)
 
 
 def wait_viewer(session, swarm: str, timeout: float = 15.0,

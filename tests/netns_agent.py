@@ -20,8 +20,10 @@ import sys
 def launch(spec: str) -> None:
     from pathlib import Path
 
+    from agent import lifeline
     from simulator.launcher import RunOptions, run
 
+    lifeline.install()  # started by the test: end with it
     opts = json.loads(spec)
     for k in ("record", "logs", "zenoh_config", "faults", "credentials"):
         if opts.get(k):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -12,8 +13,8 @@ import pytest
 from agent.errors import RunError
 from agent.keys import Keys
 from agent.transport import make_config, open_session
-from simulator.supervise import Child, Tokens, stop_all, stop_process, wait_until
-from tests.support import endpoint, pid_alive, wait_for
+from simulator.supervise import Child, Tokens, kill_group, stop_all, stop_process, wait_until
+from tests.support import StreamLines, endpoint, pid_alive, wait_for
 
 
 def _group_gone(pgid: int) -> bool:
@@ -94,3 +95,57 @@ def test_stop_process_stops_a_process_started_elsewhere():
     # SIGINT, not SIGKILL: a KeyboardInterrupt (1), or death by SIGINT before Python's handler
     assert stop_process(proc, 10.0) in (1, -signal.SIGINT)
     assert not pid_alive(proc.pid)
+
+
+# a lifeline child that reports each PR_SET_PDEATHSIG signal after the lifeline has handled it
+# (had the lifeline judged the parent gone, its SIGTERM would have ended it before the line)
+_SPY = """
+import json, signal, time
+from agent import lifeline
+lifeline.install()
+handler = signal.getsignal(signal.SIGUSR2)
+def spy(*args):
+    handler(*args)
+    print(json.dumps({"pdeathsig": True}), flush=True)
+signal.signal(signal.SIGUSR2, spy)
+print(json.dumps({"ready": True}), flush=True)
+time.sleep(600)
+"""
+
+# a supervisor that starts the spy from a thread, which ends once the spy is ready
+_PARENT = """
+import json, sys, threading, time
+from pathlib import Path
+from simulator.supervise import Child, wait_until
+box = []
+def spawn():
+    child = Child("spy", ["-c", sys.argv[2]], Path(sys.argv[1]))
+    wait_until(lambda: child.json_lines(), "the spy", 60.0, [child])
+    box.append(child)
+thread = threading.Thread(target=spawn)
+thread.start()
+thread.join()
+print(json.dumps({"spy": box[0].pid}), flush=True)
+time.sleep(600)
+"""
+
+
+def test_a_child_started_from_a_thread_that_ends_lives_on_until_its_parent_dies(procs,
+                                                                             tmp_path):
+    """PR_SET_PDEATHSIG fires when the *thread* that forked the child exits: the lifeline
+    checks that the parent process is really gone before it ends the child."""
+    parent = procs.start([sys.executable, "-c", _PARENT, str(tmp_path), _SPY],
+                         python_module=False, text=True)
+    line = StreamLines(parent.stdout, parent).wait('"spy"')  # out once the thread has ended
+    spy = json.loads(line)["spy"]
+    try:
+        out = tmp_path / "spy.out"
+        wait_for(lambda: '"pdeathsig"' in out.read_text() or not pid_alive(spy), 30.0,
+                 "the kernel's signal for the thread that forked the spy")
+        assert pid_alive(spy), "the lifeline ended a child whose parent lives"
+        assert '"pdeathsig"' in out.read_text() and parent.poll() is None
+        os.kill(parent.pid, signal.SIGKILL)
+        # gone within the lifeline's budget (GRACE_S = 3 s), here with stalls absorbed
+        wait_for(lambda: not pid_alive(spy), 10.0, "the spy to end with its parent")
+    finally:
+        kill_group(spy, signal.SIGKILL)
