@@ -18,7 +18,13 @@ Order (each step waits on a liveliness token, never on a sleep):
    business (declared lost, failsafe); the world or the recorder dying ends the run;
 7. tear down: agents first, then the world, the recorder last (so it records everything);
    each gets SIGINT, a grace period, then SIGKILL of its process group. Ctrl-C and SIGTERM at any
-   point run the same teardown.
+   point run the same teardown, except that during the run the world stops first: it ends the
+   run while every agent still answers, so the summary says `interrupted` (and by which
+   `signal`) and lists only the agents lost before the interruption.
+
+Every child has this process as its lifeline parent (`agent.lifeline`): if the launcher dies
+without a teardown (kill -9, an OOM kill), each child ends by itself within seconds, the
+recorder finishing its file (docs/runtime.md, "Who ends with whom").
 
 Every child runs in its own session (process group, `simulator.supervise`) with its
 stdout/stderr in a log directory (`--logs DIR`, else a temporary one that is removed after a
@@ -276,10 +282,11 @@ class Launcher:
                   f"{s.timing.duration_s:g} s of {s.name} "
                   f"({'real time' if o.realtime else 'lockstep'})", file=self.log, flush=True)
             self._supervise(world)
-        except KeyboardInterrupt:  # Ctrl-C during the run: tear down, report what ran
-            print("mosquito run: interrupted, tearing down", file=self.log, flush=True)
-            counters = self.teardown()
-            return self.finish(self._world_summary(world), startup_s, counters)
+        except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM during the run: report what ran
+            sig = signal_name(exc)
+            print(f"mosquito run: interrupted ({sig}), tearing down", file=self.log, flush=True)
+            counters = self.teardown(world_first=True)
+            return self.finish(self._world_summary(world), startup_s, counters, sig)
         return self.finish(self._world_summary(world), startup_s)
 
     def _supervise(self, world: Child) -> None:
@@ -311,8 +318,14 @@ class Launcher:
         raise RunError(f"the world exited (code {world.proc.returncode}) without a summary:\n"
                        f"{world.stderr_tail()}")
 
-    def finish(self, world: dict, startup_s: float, counters: dict[int, dict] | None = None
-               ) -> dict[str, Any]:
+    def finish(self, world: dict, startup_s: float, counters: dict[int, dict] | None = None,
+               interrupted_by: str | None = None) -> dict[str, Any]:
+        """The run's summary: the world's, plus what the launcher knows (docs/runtime.md).
+
+        `interrupted_by`: the signal that interrupted the run ("SIGINT", "SIGTERM"); the summary
+        then also says `signal` and `stop_reason`. Its `agents_lost` is the world's, which
+        stopped before any agent (`teardown(world_first=True)`): the agents lost before the
+        interruption, not those the teardown ended."""
         if counters is None:
             counters = self.teardown()
         totals: dict[str, int] = {}
@@ -334,23 +347,33 @@ class Launcher:
             "per_agent": {str(i): {k: int(c.get(k, 0)) for k in PER_AGENT}
                           for i, c in sorted(counters.items())},
             "startup_s": startup_s,
-            "interrupted": bool(world.get("interrupted")),
+            "interrupted": interrupted_by is not None or bool(world.get("interrupted")),
             "secure": self.secure,
             "faults": len(self.faults.faults) if self.faults else 0,
         })
+        if interrupted_by is not None:
+            summary["signal"] = interrupted_by
+            summary["stop_reason"] = (f"interrupted by {interrupted_by} at tick "
+                                      f"{world.get('ticks', '?')} of {self.scenario.ticks}")
         if self.opts.record is not None:
             rec = self.children.get("recorder")
             info = rec.json_lines()[-1] if rec and rec.json_lines() else {}
             summary["record"] = {"path": str(self.opts.record), **info}
         return summary
 
-    def teardown(self) -> dict[int, dict]:
-        """Agents, then the world, then the recorder; each SIGINT, grace, SIGKILL."""
+    def teardown(self, world_first: bool = False) -> dict[int, dict]:
+        """Agents, then the world, then the recorder; each SIGINT, grace, SIGKILL.
+
+        `world_first` (an interrupted run): the world stops before the agents, so it ends its
+        run (run_end, its summary) while every agent still answers, and declares none lost
+        for the teardown; the agents then end on run_end or SIGINT."""
         counters: dict[int, dict] = {}
         try:
-            stop_all(self.agents)
             world = self.children.get("world")
-            if world is not None:
+            if world_first and world is not None:
+                world.stop()
+            stop_all(self.agents)
+            if world is not None and not world_first:
                 world.stop()
             rec = self.children.get("recorder")
             if rec is not None:
@@ -392,7 +415,8 @@ class Launcher:
 
 
 def run(opts: RunOptions, log: TextIO = sys.stderr) -> dict[str, Any]:
-    """Run one swarm; the summary dict (``interrupted: true`` after Ctrl-C during the run).
+    """Run one swarm; the summary dict (``interrupted: true`` and ``signal`` after Ctrl-C or
+    SIGTERM during the run).
 
     Raises ConfigError (before anything starts), RunError or TransportError; every child is
     gone when it returns or raises, and a failed run's child logs are kept and named.
@@ -428,8 +452,9 @@ def format_summary(s: dict[str, Any]) -> str:
     lines.append(f"closest approach to a guardian {s['closest_approach_m']:.3f} m, to O "
                  f"{s['closest_to_origin_m']:.3f} m")
     lost = s.get("agents_lost") or []
-    lines.append(f"agents lost: {', '.join(map(str, lost)) if lost else 'none'}; samples "
-                 f"dropped: {s['samples_dropped']}")
+    before = " before the interruption" if s.get("interrupted") else ""
+    lines.append(f"agents lost{before}: {', '.join(map(str, lost)) if lost else 'none'}; "
+                 f"samples dropped: {s['samples_dropped']}")
     if s.get("ticks_per_s"):
         lines.append(f"{s['ticks_per_s']:.0f} ticks/s over {s['wall_s']:.1f} s "
                      f"(start-up {s['startup_s']:.1f} s)")
@@ -437,12 +462,23 @@ def format_summary(s: dict[str, Any]) -> str:
         r = s["record"]
         lines.append(f"recorded {r.get('path')} ({r.get('written', '?')} messages written)")
     if s.get("interrupted"):
-        lines.append("interrupted")
+        lines.append(s.get("stop_reason") or "interrupted")
     return "\n".join(lines)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the launcher runs so that it tears down as after a Ctrl-C."""
+
+    signal = "SIGTERM"
+
+
+def signal_name(exc: KeyboardInterrupt) -> str:
+    """The signal behind an interrupt: SIGTERM (`Terminated`), else SIGINT (a Ctrl-C)."""
+    return getattr(exc, "signal", "SIGINT")
+
+
 def _interrupt(*_args) -> None:
-    raise KeyboardInterrupt  # SIGTERM tears down like Ctrl-C
+    raise Terminated  # SIGTERM tears down like Ctrl-C
 
 
 def run_command(args: argparse.Namespace) -> int:

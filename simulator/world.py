@@ -13,7 +13,8 @@ A guardian whose liveliness token disappears, or that has not answered for
 acceleration (failsafe) and the world stops waiting for it. It rejoins from the next tick
 (event agent_rejoined) once it shows life again: its token comes back (a restarted agent, a
 client that reconnected after a cut link) or a command arrives from it. A token that merely
-stayed up (a stalled process, a link cut for less than the Zenoh lease) is not enough.
+stayed up (a stalled process, a link cut for less than the Zenoh lease) is not enough. A world
+that is stopping (SIGINT, SIGTERM) declares nobody lost: the agents' teardown is not a loss.
 
 Faults (`--faults FILE`, `agent.faults`): the world publishes every fault as `event/fault` at
 the tick it starts and ends, declares partitioned agents lost at once (reason "fault:
@@ -250,13 +251,14 @@ class World:
                     break
                 self.cond.wait(left)
             now = time.monotonic()
-            gone = self.live - self.tokens
-            if gone:
-                events += self._mark_lost(gone, "liveliness token gone")
-            silent = {i for i in self.live
-                      if now - self.latest.get(i, (None, self.t_start))[1] > self.timeout}
-            if silent:
-                events += self._mark_lost(silent, f"silent for {self.timeout} s")
+            if not self.stopping:  # interrupted: the agents' teardown is not a loss
+                gone = self.live - self.tokens
+                if gone:
+                    events += self._mark_lost(gone, "liveliness token gone")
+                silent = {i for i in self.live
+                          if now - self.latest.get(i, (None, self.t_start))[1] > self.timeout}
+                if silent:
+                    events += self._mark_lost(silent, f"silent for {self.timeout} s")
             cmds = {i: self.latest[i][0] for i in self.live if i in self.latest}
         self.c["stale_commands"] += sum(1 for c in cmds.values()
                                         if c.tick < self.model.tick)
