@@ -12,7 +12,16 @@ Figures: samples received per second (first to last receive time), loss (sent - 
 be 0), the recorder's queue high-water mark (a writer that keeps up keeps it small) and the
 ratio recorder / baseline. Goal: >= 50,000 msg/s written with zero loss.
 
+`--index-memory MIN` measures instead what grows by design: the mcap writer keeps one chunk
+index (with a message-index offset per channel of the chunk) per chunk until the file is
+finished. A `Recorder` in this process is fed MIN minutes of 12 guardians' traffic at 50 Hz
+(the key layout of a fig5 run: 24 pose cells, 12 commands, 12 statuses, the clock), with log
+times on the simulated clock and chunks of 0.5 s (what the 0.5 s flush makes in a live run);
+tracemalloc gives the Python heap growth per simulated minute, without and with
+`--split-minutes` (whose parts each start a new writer).
+
     .venv/bin/python bench/bench_recorder.py [--publishers 4] [--messages 100000] [--repeat 1]
+    .venv/bin/python bench/bench_recorder.py --index-memory 10 [--split-minutes 2]
 """
 
 from __future__ import annotations
@@ -201,6 +210,55 @@ def trial(kind: str, publishers: int, messages: int, out: Path) -> dict:
             "routed_s": round(routed_s, 3), **extra}
 
 
+def fig5_like_traffic(agents: int = 12) -> list[list[tuple[str, bytes]]]:
+    """Two ticks of the key layout of a 12-guardian run (tests.logs.publisher's messages:
+    a pose cell per guardian and tick parity, a command each, a status every 10th tick)."""
+    from agent.keys import Keys
+    from tests.logs.publisher import messages
+
+    keys = Keys("bench")
+    return [[kv for g in range(agents) for kv in messages(g, tick, keys)] for tick in (10, 11)]
+
+
+def index_memory(minutes: float, split_minutes: float | None, rate_hz: float = 50.0) -> dict:
+    """Python heap growth of a Recorder over `minutes` of simulated traffic (see the module
+    docstring); per minute, and the peak."""
+    import tracemalloc
+
+    from logs.recorder import Recorder
+
+    ticks = fig5_like_traffic()
+    per_chunk = int(rate_hz * 0.5)
+    chunk_bytes = sum(len(k) + len(d) + 31 for k, d in ticks[0] + ticks[1]) * per_chunk // 2
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = Recorder(Path(tmp) / "mem.mcap", "bench", {"mode": "realtime"}, flush_s=1.0,
+                       chunk_size=chunk_bytes,
+                       split_s=None if split_minutes is None else split_minutes * 60)
+        t0 = int(rec.run_meta["start_time_ns"])
+        n_ticks = int(minutes * 60 * rate_hz)
+        tracemalloc.start()
+        samples = []
+        for k in range(n_ticks):
+            t = t0 + int(k * 1e9 / rate_hz)
+            for key, data in ticks[k % 2]:
+                rec.push(key, data, t)
+            if k % int(rate_hz * 30) == 0:  # every 30 s: let the writer catch up, then measure
+                while rec._queue:
+                    time.sleep(0.001)
+                samples.append((k / rate_hz / 60, tracemalloc.get_traced_memory()[0]))
+        summary = rec.close("bench")
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        files = len(summary["parts"] or [1])
+    import numpy as np
+
+    tail = [(m, b) for m, b in samples if m >= 1.0] or samples
+    slope = float(np.polyfit([m for m, _ in tail], [b for _, b in tail], 1)[0]) / 1e3
+    return {"minutes": minutes, "split_minutes": split_minutes, "files": files,
+            "messages": summary["written"], "heap_kb_per_min": round(slope, 1),
+            "heap_last_kb": round(samples[-1][1] / 1e3), "heap_peak_kb": round(peak / 1e3)}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--role", choices=("bench", "publisher", "counter"), default="bench")
@@ -210,11 +268,17 @@ def main() -> int:
     ap.add_argument("--swarm")
     ap.add_argument("--connect")
     ap.add_argument("--id", type=int, default=0)
+    ap.add_argument("--index-memory", type=float, default=None, metavar="MIN",
+                    help="measure the writer's index growth over MIN simulated minutes")
+    ap.add_argument("--split-minutes", type=float, default=None, metavar="M",
+                    help="with --index-memory: also measure parts of M minutes")
     args = ap.parse_args()
     if args.role == "publisher":
         return publisher(args)
     if args.role == "counter":
         return counter(args)
+    if args.index_memory is not None:
+        return index_memory_report(args.index_memory, args.split_minutes)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeat):
@@ -241,6 +305,24 @@ def main() -> int:
         Row("samples lost by the recorder", lost, "samples", goal="0", met=lost == 0),
         Row("recorder queue high water", max(r["queue_high_water"] for r in rec), "samples"),
     ])
+    return 0
+
+
+def index_memory_report(minutes: float, split_minutes: float | None) -> int:
+    runs = [index_memory(minutes, None)]
+    if split_minutes is not None:
+        runs.append(index_memory(minutes, split_minutes))
+    for r in runs:
+        print(json.dumps(r), flush=True)
+    whole = runs[0]
+    rows = [Row(f"recorder heap growth, one file, {minutes:g} min at 50 Hz x 12",
+                whole["heap_kb_per_min"], "kB/min"),
+            Row("  as MB per hour", whole["heap_kb_per_min"] * 60 / 1e3, "MB/h")]
+    if split_minutes is not None:
+        part = runs[1]
+        rows.append(Row(f"recorder heap at the end, parts of {split_minutes:g} min",
+                        part["heap_last_kb"], "kB", whole["heap_last_kb"]))
+    report("recorder index memory", rows)
     return 0
 
 

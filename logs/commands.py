@@ -30,8 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     from simulator.viewer import add_foxglove_arg
 
     p = sub.add_parser("record", help="record every sample of a swarm to an MCAP file",
-                       description="Record mosquito/NAME/** to one MCAP file until SIGINT or "
-                                   "SIGTERM; prints {received, written} as one JSON line.")
+                       description="Record mosquito/NAME/** to one MCAP file (with "
+                                   "--split-minutes, a series of finished parts) until SIGINT "
+                                   "or SIGTERM; prints {received, written, ...} as one JSON "
+                                   "line.")
     add_record_args(p)
     p.set_defaults(handler=_handler("logs.recorder", "record"))
 

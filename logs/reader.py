@@ -5,6 +5,12 @@ recorder was killed reads back up to its last complete chunk: a torn chunk at th
 reported, not raised. Messages come back in file order, which is the recorder's receive order,
 so per-key order is exactly what the recorder saw.
 
+A recording split by `mosquito record --split-minutes` (RUN-000.mcap, RUN-001.mcap, ...) is
+read as one run by `open_log("RUN.mcap")` when RUN.mcap itself does not exist: the parts are
+scanned one by one and merged (channels by topic, chunks in part order); a missing part, a part
+of another recording, or an unfinished last part is a warning, as for a single file. One part
+opened alone reads as what it is, with a warning that says so.
+
 Bad input raises `LogError` with one line that says what is wrong: not an MCAP file, nothing
 readable at all, no `mosquito.run` metadata (another program's MCAP), a schema version from the
 future. Everything still readable in a damaged file is read, with a warning in `McapLog.warnings`.
@@ -12,6 +18,7 @@ future. Everything still readable in a damaged file is read, with a warning in `
 
 from __future__ import annotations
 
+import contextlib
 import io
 import mmap
 import struct
@@ -30,6 +37,7 @@ from agent.errors import LogError, WireError
 from agent.keys import Keys
 from logs import layout
 from logs.metadata import RunInfo, parse_run_metadata
+from logs.recorder import PART_METADATA, existing_parts, part_index
 
 MAGIC = b"\x89MCAP0\r\n"
 _REC = struct.Struct("<BQ")
@@ -63,6 +71,8 @@ class _ChunkRef:
     offset: int
     start_ns: int
     end_ns: int
+    file: int = 0
+    """index into McapLog.files"""
 
 
 @dataclass
@@ -86,7 +96,11 @@ class McapLog:
     chunks: list[_ChunkRef] = field(default_factory=list)
     run: RunInfo | None = None
     run_error: str | None = None
+    files: list[Path] = field(default_factory=list)
+    """the files read: [path], or the parts of a split recording"""
     _schemas: dict[int, Schema] = field(default_factory=dict, repr=False)
+    _cid_maps: list[dict[int, int]] = field(default_factory=list, repr=False)
+    """per file of a split recording: its channel ids -> this log's (empty: the same)"""
 
     @property
     def recovered(self) -> bool:
@@ -113,24 +127,44 @@ class McapLog:
                  topics: Iterable[str] | None = None) -> Iterator[LogMessage]:
         """Messages in file (= receive) order with start_ns <= log_time < end_ns."""
         wanted = None if topics is None else set(topics)
-        with open(self.path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
-            for ref in self.chunks:
+        with contextlib.ExitStack() as outer:
+            current, stack, m, channels = -1, None, None, self.channels
+            for ref in self.chunks:  # in file order: one file open at a time
                 if start_ns is not None and ref.end_ns < start_ns:
                     continue
                 if end_ns is not None and ref.start_ns >= end_ns:
                     continue
+                if ref.file != current:
+                    if stack is not None:
+                        stack.close()
+                    stack = outer.enter_context(contextlib.ExitStack())
+                    m, channels = self._open_mmap(stack, ref.file), self._file_channels(ref.file)
+                    current = ref.file
                 records = _chunk_records(m, ref.offset)
                 for op, body in _records(records):
                     if op != Opcode.MESSAGE:
                         continue
                     cid, seq, log_t, pub_t = _MSG.unpack_from(body, 0)
-                    ch = self.channels.get(cid)
+                    ch = channels.get(cid)
                     if ch is None or (wanted is not None and ch.topic not in wanted):
                         continue
                     if (start_ns is not None and log_t < start_ns) or (
                             end_ns is not None and log_t >= end_ns):
                         continue
-                    yield LogMessage(ch.topic, log_t, pub_t, bytes(body[_MSG.size:]), cid, seq)
+                    yield LogMessage(ch.topic, log_t, pub_t, bytes(body[_MSG.size:]), ch.id,
+                                     seq)
+
+    def _open_mmap(self, stack: contextlib.ExitStack, index: int):
+        path = self.files[index] if self.files else self.path
+        f = stack.enter_context(open(path, "rb"))
+        return stack.enter_context(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ))
+
+    def _file_channels(self, index: int) -> dict[int, ChannelInfo]:
+        """File `index`'s channel ids -> this log's channels."""
+        remap = self._cid_maps[index] if index < len(self._cid_maps) else {}
+        if not remap:
+            return self.channels
+        return {raw: self.channels[cid] for raw, cid in remap.items()}
 
     def wire_messages(self, topics: Iterable[str] | None = None, **kw) -> Iterator[
             tuple[str, tuple[str, ...], LogMessage]]:
@@ -154,8 +188,19 @@ class McapLog:
 
 
 def open_log(path: str | Path) -> McapLog:
-    """Scan an MCAP file; raise LogError if it is not one or nothing in it can be read."""
+    """Scan an MCAP file, or the parts of a split recording named after an absent `path`
+    (see the module docstring); raise LogError if it is not one or nothing can be read."""
     path = Path(path)
+    if not path.exists():
+        parts = existing_parts(path)
+        if parts:
+            return _merge_parts(path, [_open_file(p) for p in parts])
+    log = _open_file(path)
+    _note_part(log)
+    return log
+
+
+def _open_file(path: Path) -> McapLog:
     try:
         size = path.stat().st_size
         f = open(path, "rb")  # closed below
@@ -168,7 +213,7 @@ def open_log(path: str | Path) -> McapLog:
         if head != MAGIC:
             raise LogError(f"{path} is not an MCAP file (its first bytes are {head[:8]!r}, not "
                            "the MCAP magic); give a file written by `mosquito record`")
-        log = McapLog(path=path, size=size)
+        log = McapLog(path=path, size=size, files=[path])
         with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
             _scan(log, m)
     _check_run(log)
@@ -319,3 +364,84 @@ def recorder_summary(log: McapLog) -> dict[str, Any] | None:
     if meta is None:
         return None
     return {k: int(v) if v.lstrip("-").isdigit() else v for k, v in meta.items()}
+
+
+# ---- split recordings ---------------------------------------------------------------------------
+
+
+def _note_part(log: McapLog) -> None:
+    """Warn that a file opened alone is one part of a split recording."""
+    part = log.metadata.get(PART_METADATA)
+    if part is None:
+        return
+    base = log.path.with_name(part.get("base", "?"))
+    log.warnings.append(f"warning: {log.path} is part {part.get('index', '?')} of a split "
+                        f"recording: give {base} to read all its parts as one run")
+
+
+def _merge_parts(base: Path, parts: list[McapLog]) -> McapLog:
+    """One McapLog over the parts of a split recording, in part order."""
+    first = parts[0]
+    run_id = first.metadata.get(PART_METADATA, {}).get("run_id")
+    for p in parts:
+        meta = p.metadata.get(PART_METADATA)
+        if meta is None or meta.get("run_id") != run_id:
+            raise LogError(f"{p.path} is not a part of the recording {parts[0].path} starts "
+                           f"(run id {run_id}): move it away, or read the files one by one")
+    log = McapLog(path=base, size=sum(p.size for p in parts), library=first.library,
+                  profile=first.profile, metadata=dict(first.metadata),
+                  files=[p.path for p in parts])
+    by_topic: dict[str, int] = {}
+    for i, p in enumerate(parts):
+        log.warnings.extend(p.warnings)
+        log.lost_bytes += p.lost_bytes
+        remap = {}
+        for raw, ch in p.channels.items():
+            cid = by_topic.setdefault(ch.topic, len(by_topic) + 1)
+            remap[raw] = cid
+            if cid not in log.channels:
+                log.channels[cid] = ChannelInfo(cid, ch.topic, ch.message_encoding,
+                                                ch.schema_name, ch.schema_encoding)
+            log.counts[cid] = log.counts.get(cid, 0) + p.counts.get(raw, 0)
+        log._cid_maps.append(remap)
+        log.chunks.extend(_ChunkRef(c.offset, c.start_ns, c.end_ns, i) for c in p.chunks)
+        for t in (p.start_ns, p.end_ns):
+            if t is not None:
+                log.start_ns = t if log.start_ns is None else min(log.start_ns, t)
+                log.end_ns = t if log.end_ns is None else max(log.end_ns, t)
+    log.finished = _check_parts(base, parts, log.warnings)
+    _merge_recorder_summary(log, parts)
+    log.metadata[PART_METADATA] = {  # "index": the first part read (not 0: a part is missing)
+        "run_id": run_id or "", "index": first.metadata[PART_METADATA].get("index", ""),
+        "parts": str(len(parts)), "split_s": first.metadata[PART_METADATA].get("split_s", ""),
+        "files": ", ".join(p.path.name for p in parts)}
+    _check_run(log)
+    return log
+
+
+def _check_parts(base: Path, parts: list[McapLog], warnings: list[str]) -> bool:
+    """Whether the parts are the whole recording, finished; a warning for each gap."""
+    indices = [part_index(base, p.path) for p in parts]
+    missing = sorted(set(range(max(indices) + 1)) - set(indices))
+    if missing:
+        warnings.append(f"warning: parts {missing} of {base} are missing: their messages are "
+                        "not in this run")
+    last = recorder_summary(parts[-1])
+    whole = last is not None and last.get("last") == "true"
+    if last is not None and last.get("last") != "true":
+        warnings.append(f"warning: {parts[-1].path} is not the last part of {base} (it says "
+                        "another part follows): the end of the run is missing")
+    return whole and not missing and all(p.finished for p in parts)
+
+
+def _merge_recorder_summary(log: McapLog, parts: list[McapLog]) -> None:
+    """`mosquito.recorder` of the whole run: the last part's, with the run's totals."""
+    meta = parts[-1].metadata.get(layout.RECORDER_METADATA)
+    if meta is None:
+        log.metadata.pop(layout.RECORDER_METADATA, None)
+        return
+    merged = dict(meta)
+    merged["received"] = meta.get("total_received", meta.get("received", ""))
+    merged["written"] = meta.get("total_written", meta.get("written", ""))
+    merged["out"] = str(log.path)
+    log.metadata[layout.RECORDER_METADATA] = merged

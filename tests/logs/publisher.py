@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         deadline = time.monotonic() + 20
         while not args.no_wait_recorder:
             alive = list(session.liveliness().get(keys.alive("recorder", 0), timeout=1.0))
-            if any(r.ok is not None for r in alive) and all(p.matching_status
+            if any(r.ok is not None for r in alive) and all(p.matching_status.matching
                                                              for p in pubs.values()):
                 break
             if time.monotonic() > deadline:
