@@ -53,7 +53,7 @@ def main() -> int:
 
     from logs.reader import open_log
     from logs.run import Run
-    from logs.verify import VERIFIED, _run_facts, cell_bodies, check_agent, check_world, verify
+    from logs.verify import VERIFIED, _run_facts, check_guardians, check_world, verify
 
     def load_run(log) -> Run:
         run = Run(log)
@@ -61,10 +61,8 @@ def main() -> int:
         _ = run.pose_cells, run.clocks, run.commands_by_guardian  # the indexes verify uses
         return run
 
-    def check_agents(run: Run, scenario) -> list[dict]:
-        bodies = cell_bodies(run)
-        return [check_agent(g, run.commands_by_guardian[g], run, bodies, scenario)
-                for g in sorted(run.commands_by_guardian)]
+    def check_agents(run: Run, scenario) -> dict[int, dict]:
+        return check_guardians(sorted(run.commands_by_guardian), run, scenario)
 
     with tempfile.TemporaryDirectory() as tmp:
         path = args.log
