@@ -24,6 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="scenario (cell size, intruder, capture rule); default: the vehicles "
                    "file's, else testbed")
     p.add_argument("--seed", type=int, default=None, help="seed of the virtual intruder")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. swarm.n=1 (repeatable; swarm.n must "
+                   "match the vehicles file, which sets it by default)")
     p.add_argument("--natnet-server", default=None, metavar="IP",
                    help="Motive's address (default: the vehicles file's mocap.server)")
     p.add_argument("--local", default=None, metavar="IP", help="local interface for NatNet")
@@ -47,6 +50,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--check-links", action="store_true",
                    help="bench check, props off: READY, arm, sticks acknowledged, then the "
                    "Arduino's failsafe after the host falls silent; no Zenoh, no flight")
+    p.add_argument("--faults", default=None, metavar="FILE",
+                   help="a drill: the faults TOML (agent.faults, as `mosquito run --faults`); "
+                   "the station injects the mocap and serial faults and announces each as "
+                   "event/fault")
+    p.add_argument("--faults-at-source", action="store_true",
+                   help="with --faults: announce the schedule only, the fakes inject it "
+                   "(what `mosquito hil` passes)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     from simulator.viewer import add_foxglove_arg
 
@@ -91,6 +101,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-intruder", action="store_true")
     p.add_argument("--bypass-agents", action="store_true",
                    help="benchmark baseline: no agent processes, zero commands on every frame")
+    p.add_argument("--faults", default=None, metavar="FILE",
+                   help="faults TOML (agent.faults): the fake Motive and fake Arduinos inject "
+                   "them, the ground station announces them")
     p.add_argument("--logs", default=None, metavar="DIR",
                    help="keep every process's stdout/stderr in DIR")
     p.add_argument("--record", default=None, metavar="PATH",

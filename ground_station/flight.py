@@ -1,14 +1,14 @@
 """The ground station's flight sequencer: wait, arm, take off, hover, mission, land.
 
-WAITING (every vehicle tracked, every agent's liveliness token up) -> arm -> TAKEOFF (altitude
-hold to z_des and position hold where each vehicle stands) -> after `hover_hold_s` within
-`hover_tol_m` of z_des and below `hover_vz`: MISSION (t = 0: the virtual intruder starts, the
-agents' commands fly, `run_start`) -> after the mission length `run_end` (which also stops the
-agents) -> LANDING (z_des descends at `land_rate`) -> below `landed_z`, or after
-`land_timeout_s`: throttle cut, disarm, DONE. The settings are the vehicles file's `[flight]`
-(`vehicles.FlightConfig`). The station holds one `FlightSequencer` and drives it through
-`step`, `hold_frame` and `land`; the sequencer acts on the vehicles through `FlightHost`.
-"""
+WAITING (every vehicle tracked, every serial link up, every agent's liveliness token up) ->
+arm -> TAKEOFF (altitude hold to z_des and position hold where each vehicle stands) -> after
+`hover_hold_s` within `hover_tol_m` of z_des and below `hover_vz`: MISSION (t = 0: the virtual
+intruder starts, unless the flight has none, the agents' commands fly, `run_start`) -> after the
+mission length `run_end` (which also stops the agents) -> LANDING (z_des descends at
+`land_rate`) -> below `landed_z`, or after `land_timeout_s`: throttle cut, disarm, DONE. The
+settings are the vehicles file's `[flight]` (`vehicles.FlightConfig`). The station holds one
+`FlightSequencer` and drives it through `step`, `hold_frame` and `land`; the sequencer acts on
+the vehicles through `FlightHost`."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ import numpy as np
 from agent.config import Aim, Scenario
 from ground_station import sticks
 from ground_station.poses import Pose
-from ground_station.referee import Referee, draw_intruder
+from ground_station.referee import Referee, SwarmStats, draw_intruder
 from ground_station.vehicles import FlightConfig
 
 
@@ -59,7 +59,8 @@ class FlightHost(Protocol):
 
 
 class FlightSequencer:
-    """The phase machine of one flight; `phase`, `t0` and `referee` are read by the station."""
+    """The phase machine of one flight; `phase`, `t0`, `referee` (None without an intruder) and
+    `stats` are read by the station."""
 
     def __init__(self, host: FlightHost, vehicles: Mapping[int, Any],
                  clock: Callable[[], float], scenario: Scenario, cfg: FlightConfig, *,
@@ -81,6 +82,8 @@ class FlightSequencer:
         """mocap time at the start of the landing [s]"""
         self.hover_since: float | None = None
         self.referee: Referee | None = None
+        """the intruder's referee, from the mission's start; never without an intruder"""
+        self.stats = SwarmStats()
         self.done = threading.Event()
 
     # ---- per mocap frame ------------------------------------------------------------------------
@@ -123,19 +126,21 @@ class FlightSequencer:
     # ---- the phases -----------------------------------------------------------------------------
     def _start_mission(self) -> None:
         t0 = self.clock()
-        pos0 = np.array([self.vehicles[i].pose.pos for i in range(self.n)])
-        aim = pos0 if self.scenario.intruder.aim is Aim.GUARDIAN else None
-        r0, v = draw_intruder(self.scenario, self.seed, aim)
-        self.referee = Referee(self.scenario, r0, v)
+        start = {"agents": self.n, "seed": self.seed, "t0": t0, "src": "gs",
+                 "intruder": self.intruder, "duration_s": self.duration}
+        if self.intruder:
+            pos0 = np.array([self.vehicles[i].pose.pos for i in range(self.n)])
+            aim = pos0 if self.scenario.intruder.aim is Aim.GUARDIAN else None
+            r0, v = draw_intruder(self.scenario, self.seed, aim)
+            self.referee = Referee(self.scenario, r0, v)
+            start.update(intruder_r0=list(map(float, r0)), intruder_v=list(map(float, v)))
         self.t0 = t0
         with self.phase_lock:
             self.phase = FlightPhase.MISSION
-        self.host.event("run_start", {
-            "agents": self.n, "seed": self.seed, "t0": t0, "src": "gs",
-            "intruder": self.intruder, "intruder_r0": list(map(float, r0)),
-            "intruder_v": list(map(float, v)), "duration_s": self.duration})
+        self.host.event("run_start", start)
         print(f"ground-station: mission started at mocap t = {t0:.2f} s for "
-              f"{self.duration:g} s", file=self.log, flush=True)
+              f"{self.duration:g} s{'' if self.intruder else ', no intruder'}", file=self.log,
+              flush=True)
 
     def _all_hovering(self, now: float) -> bool:
         c = self.cfg
@@ -156,8 +161,9 @@ class FlightSequencer:
         ph = self.phase
         if ph is FlightPhase.WAITING:
             tracked = all(self.host.fresh_pose(v, now) for v in self.vehicles.values())
+            links = all(v.link.up for v in self.vehicles.values())
             agents = not self.wait_agents or set(range(self.n)) <= agents_alive
-            if tracked and agents:
+            if tracked and links and agents:
                 for v in self.vehicles.values():
                     with v.lock:
                         v.hold = np.array(v.pose.pos)

@@ -1,10 +1,13 @@
 """`mosquito ground-station`: load and check everything, open the links, fly, land, summarise.
 
-`main(args)` is the command's handler. Zenoh: with `--connect` the station is a client of that
-router (`mosquito router`, or the HIL runner's); with only `--listen` it hosts the router
-itself, so agents on the vehicles' computers can `--connect` to it. The first SIGINT ends the
-mission and lands (run_end stops the agents); a second one stops at once (the Arduinos fall
-back to their failsafe). `--check-links` runs `check_links`, the bench check, instead.
+`main(args)` is the command's handler. Everything is checked before anything starts: the
+vehicles file, the scenario (the number of guardians is the vehicles file's; `--set KEY=VALUE`
+overrides a scenario value) and the drill's `--faults` file. Zenoh: with `--connect` the
+station is a client of that router (`mosquito router`, or the HIL runner's); with only
+`--listen` it hosts the router itself, so agents on the vehicles' computers can `--connect` to
+it. The first SIGINT or SIGTERM ends the mission and lands (run_end stops the agents); a second
+one stops at once (the Arduinos fall back to their failsafe); the handlers only count
+(`install_signals`). `--check-links` runs `check_links`, the bench check, instead.
 """
 
 from __future__ import annotations
@@ -42,12 +45,69 @@ def _vehicles(args):
     return cfg
 
 
+def flight_scenario(args, vcfg):
+    """The scenario of the flight: `--scenario`, else the vehicles file's, else testbed; with
+    `--seed` and `--set` applied, and swarm.n = the vehicles file's count (said on stderr when
+    the scenario's differs; an explicit `--set swarm.n` must agree with the file)."""
+    from agent.config import load_scenario, with_overrides
+    from simulator.sweep_report import parse_overrides
+
+    overrides = parse_overrides(getattr(args, "set", None) or [])
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    name = args.scenario or vcfg.scenario or "testbed"
+    scenario = load_scenario(name, overrides)
+    n = len(vcfg.vehicles)
+    if scenario.swarm.n != n:
+        if "swarm.n" in overrides:
+            raise ConfigError(
+                f"--set swarm.n={scenario.swarm.n} but the vehicles file {args.vehicles} lists "
+                f"{n} vehicle(s): list one [[vehicle]] per guardian to fly (ids 0..N-1)")
+        print(f"ground-station: scenario {scenario.name!r} has swarm.n = {scenario.swarm.n}; "
+              f"flying the vehicles file's {n} guardian(s) (swarm.n = {n})", file=sys.stderr,
+              flush=True)
+        scenario = with_overrides(scenario, {"swarm.n": n})
+    if args.duration is not None and args.duration <= 0:
+        raise ConfigError(f"--duration {args.duration} must be > 0")
+    return scenario
+
+
+def drill_faults(args, scenario):
+    """The `--faults` file for this flight, checked before anything starts against the flight's
+    guardians and mission length (None without one): context "ground-station" (the station
+    injects), "hil" with `--faults-at-source` (the fakes do: the station only announces)."""
+    from agent.config import with_overrides
+    from agent.faults import GROUND_STATION, HIL, load_faults
+
+    at_source = getattr(args, "faults_at_source", False)
+    if getattr(args, "faults", None) is None:
+        if at_source:
+            raise ConfigError("--faults-at-source needs --faults FILE (the schedule to announce)")
+        return None
+    if args.duration is not None:
+        scenario = with_overrides(scenario, {"timing.duration_s": args.duration})
+    return load_faults(args.faults, scenario, HIL if at_source else GROUND_STATION)
+
+
+def install_signals(station) -> dict:
+    """SIGINT and SIGTERM -> `station.interrupt`, which only counts (the main loop acts on it);
+    returns the previous handlers."""
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        old[sig] = signal.signal(sig, station.interrupt)
+    return old
+
+
 def format_summary(s: dict) -> str:
     lat = s["latency"]
     lines = [f"ground-station: {s['reason']} (phase {s['phase']})"]
     if s.get("mission_started"):
-        lines.append(f"  captured: {s.get('captured')} by {s.get('capturer')} at "
-                     f"{s.get('t_capture_s')} s; closest approach {s.get('closest_approach_m')} m")
+        if "captured" in s:
+            lines.append(f"  captured: {s.get('captured')} by {s.get('capturer')} at "
+                         f"{s.get('t_capture_s')} s; closest approach "
+                         f"{s.get('closest_approach_m')} m")
+        else:
+            lines.append("  no intruder")
         lines.append(f"  swarm: mean speed {s.get('mean_speed_mps', 0):.2f} m/s, max radius "
                      f"{s.get('max_radius_m', 0):.2f} m")
     if lat["n"]:
@@ -112,7 +172,6 @@ def check_links(vcfg) -> int:
 
 
 def main(args) -> int:
-    from agent.config import load_scenario
     from agent.keys import Keys
     from agent.transport import make_config, open_session
     from ground_station.station import Station, StationOptions
@@ -121,10 +180,8 @@ def main(args) -> int:
     vcfg = _vehicles(args)
     if args.check_links:
         return check_links(vcfg)
-    scenario = load_scenario(args.scenario or vcfg.scenario or "testbed",
-                             {"seed": args.seed} if args.seed is not None else {})
-    if args.duration is not None and args.duration <= 0:
-        raise ConfigError(f"--duration {args.duration} must be > 0")
+    scenario = flight_scenario(args, vcfg)
+    faults = drill_faults(args, scenario)
     keys = Keys(args.swarm)
     if args.connect:
         conf = make_config("client", args.connect, [], args.zenoh_config)
@@ -141,7 +198,9 @@ def main(args) -> int:
     opts = StationOptions(seed=scenario.seed, intruder=not args.no_intruder,
                           duration_s=args.duration, takeoff=not args.no_takeoff,
                           takeoff_timeout_s=args.takeoff_timeout,
-                          wait_agents=not args.no_wait_agents, bypass_agents=args.bypass_agents)
+                          wait_agents=not args.no_wait_agents, bypass_agents=args.bypass_agents,
+                          faults=faults, faults_at_source=getattr(args, "faults_at_source",
+                                                                  False))
     session = open_session(conf)
     station = viewer = None
     try:
@@ -154,12 +213,15 @@ def main(args) -> int:
             print(f"ground-station: Foxglove live view on ws://127.0.0.1:{args.foxglove}",
                   file=sys.stderr, flush=True)
         station = Station(session, keys, scenario, vcfg, opts)
-        signal.signal(signal.SIGINT, station.interrupt)  # only counts: `run` acts on it
-        signal.signal(signal.SIGTERM, station.interrupt)
+        install_signals(station)
         station.open()
+        drill = ""
+        if faults:
+            drill = (f"; drill of {len(faults.ground())} fault(s)"
+                     f"{', injected at the source' if opts.faults_at_source else ''}")
         print(f"ground-station: swarm {args.swarm}, {len(vcfg.vehicles)} vehicles, NatNet "
-              f"{vcfg.mocap.transport.value} from {vcfg.mocap.server}; waiting for tracking "
-              "and agents", file=sys.stderr, flush=True)
+              f"{vcfg.mocap.transport.value} from {vcfg.mocap.server}{drill}; waiting for "
+              "tracking and agents", file=sys.stderr, flush=True)
         summary = station.run()
         print(json.dumps(summary) if args.json else format_summary(summary), flush=True)
     finally:

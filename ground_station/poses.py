@@ -11,7 +11,8 @@ per-vehicle offset (the body's axes are Motive's at the moment the rigid body wa
 Velocity is not streamed: `BodyTracker` differentiates successive valid positions using Motive's
 frame timestamps, low-pass filtered (v <- v + alpha (dp/dt - v)); a body whose tracking-valid
 flag is clear, or that is missing from the frame, keeps its last valid pose but is marked invalid
-so its guardian holds instead of flying on old data.
+so its guardian holds instead of flying on old data. `BodyWatch` says when a body has been
+frozen (bit-identical samples), missing or untracked for longer than the mocap timeout.
 """
 
 from __future__ import annotations
@@ -21,6 +22,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+
+class BodyFault(enum.StrEnum):
+    FROZEN = "frozen"
+    """tracked, but position and orientation bit-identical frame after frame"""
+    MISSING = "missing"
+    """absent from the frames"""
+    UNTRACKED = "untracked"
+    """present with the tracking-valid flag clear"""
 
 
 class Axis(enum.StrEnum):
@@ -128,3 +138,49 @@ class BodyTracker:
         p = self.pose
         self.pose = Pose(p.pos, (0.0, 0.0), p.z, 0.0, p.yaw, False, p.t, p.frame)
         return self.pose
+
+
+class BodyWatch:
+    """Whether one rigid body has been frozen, missing or untracked for longer than `timeout_s`
+    of mocap time, from the samples of successive frames.
+
+    Real Motive noise never repeats a tracked body's position and orientation to the bit, so a
+    repeated sample carries no news: it is not fresh (the station does not count it as a pose
+    received, so the vehicle goes stale and to failsafe after the same timeout as a lost one).
+    A body never seen yet is not watched (the station reports unknown rigid-body ids instead)."""
+
+    def __init__(self, timeout_s: float) -> None:
+        self.timeout_s = timeout_s
+        self.sample: tuple | None = None
+        """(pos, quat) of the last tracked sample"""
+        self.t_good: float | None = None
+        """mocap time of the last fresh sample [s]"""
+        self.fault: BodyFault | None = None
+        """the fault reported ("start" sent, "end" not yet)"""
+
+    def observe(self, t: float, rb) -> tuple[bool, list[tuple[BodyFault, str]]]:
+        """The body's sample in the frame at mocap time `t` [s] (a `RigidBody`, or None when
+        absent): (whether it is fresh, the (fault, "start" | "end") changes it brings)."""
+        if rb is None:
+            cond = BodyFault.MISSING
+        elif not rb.valid:
+            cond = BodyFault.UNTRACKED
+        elif (rb.pos, rb.quat) == self.sample:
+            cond = BodyFault.FROZEN
+        else:
+            cond = None
+            self.sample = (rb.pos, rb.quat)
+        out: list[tuple[BodyFault, str]] = []
+        if cond is None:
+            self.t_good = t
+            if self.fault is not None:
+                out.append((self.fault, "end"))
+                self.fault = None
+            return True, out
+        if self.t_good is not None and t - self.t_good > self.timeout_s and \
+                cond is not self.fault:
+            if self.fault is not None:
+                out.append((self.fault, "end"))
+            self.fault = cond
+            out.append((cond, "start"))
+        return False, out

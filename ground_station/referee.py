@@ -12,8 +12,9 @@ intruder within rho_p of a guardian, first time), pursuit_start (a guardian's co
 the intruder as its target), capture (Definition 1 on a finite horizon, the shared
 `simulator.outcome.CaptureTracker`: pursuing, target within rho_a at both ends of the frame,
 for capture_hold_s), escape (a pursuit that ends before capture). The summary has the world's
-keys, plus the swarm's speed and extent over the mission (`max_radius_swarming_m`: the farthest
-any guardian got from O while it had not pursued yet).
+keys. `SwarmStats` keeps the swarm's speed and extent over the mission (`max_radius_swarming_m`:
+the farthest any guardian got from O while it had not pursued yet); a flight without the
+intruder (`--no-intruder`) has only those, and no referee.
 """
 
 from __future__ import annotations
@@ -64,10 +65,6 @@ class Referee:
         self.closest_origin = math.inf
         self.d_prev: np.ndarray | None = None
         self.t_prev: float | None = None
-        self.speed_sum = 0.0
-        self.speed_n = 0
-        self.max_radius = 0.0
-        self.max_radius_swarming = 0.0
         self.t = 0.0
 
     def intruder(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -103,14 +100,6 @@ class Referee:
                 out.append(Event("capture", t, {"guardian": int(i), "t_capture_s": float(t),
                                                 "distance_m": float(d[i])}))
             self.pursuing = holding
-        speeds = np.hypot(*np.asarray(vel)[valid].T) if valid.any() else np.zeros(0)
-        self.speed_sum += float(np.sum(speeds))
-        self.speed_n += int(speeds.size)
-        radius = np.where(valid, np.hypot(*np.asarray(pos).T), 0.0)
-        self.max_radius = max(self.max_radius, float(np.max(radius, initial=0.0)))
-        swarming = valid & ~self.pursued  # never pursued so far: still swarming around O
-        self.max_radius_swarming = max(self.max_radius_swarming,
-                                       float(np.max(radius[swarming], initial=0.0)))
         self.d_prev, self.t_prev, self.t = d, t, t
         return out
 
@@ -123,7 +112,6 @@ class Referee:
         who = self.capturer()
         finite = self.closest[np.isfinite(self.closest)]
         return {
-            "sim_time_s": self.t,
             "captured": who is not None,
             "capturer": who,
             "t_capture_s": None if who is None else float(self.tracker.t_capture[who]),
@@ -133,8 +121,39 @@ class Referee:
             "pursuers": [int(i) for i in np.flatnonzero(self.pursued)],
             "gamma": self.scenario.gamma,
             "alpha": self.scenario.alpha,
+            "intruder_id": INTRUDER_ID,
+        }
+
+
+class SwarmStats:
+    """The swarm's speed and extent over the mission, with or without an intruder."""
+
+    def __init__(self) -> None:
+        self.speed_sum = 0.0
+        self.speed_n = 0
+        self.max_radius = 0.0
+        self.max_radius_swarming = 0.0
+        self.t = 0.0
+
+    def update(self, t: float, pos: np.ndarray, vel: np.ndarray, valid: np.ndarray,
+               pursued: np.ndarray) -> None:
+        """One frame at mission time t [s]: the guardians' (N, 2) positions [m], velocities
+        [m/s], which are tracked, and which have pursued the intruder so far."""
+        valid = np.asarray(valid, dtype=bool)
+        speeds = np.hypot(*np.asarray(vel)[valid].T) if valid.any() else np.zeros(0)
+        self.speed_sum += float(np.sum(speeds))
+        self.speed_n += int(speeds.size)
+        radius = np.where(valid, np.hypot(*np.asarray(pos).T), 0.0)
+        self.max_radius = max(self.max_radius, float(np.max(radius, initial=0.0)))
+        swarming = valid & ~np.asarray(pursued, dtype=bool)  # still swarming around O
+        self.max_radius_swarming = max(self.max_radius_swarming,
+                                       float(np.max(radius[swarming], initial=0.0)))
+        self.t = t
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "sim_time_s": self.t,
             "mean_speed_mps": self.speed_sum / self.speed_n if self.speed_n else 0.0,
             "max_radius_m": self.max_radius,
             "max_radius_swarming_m": self.max_radius_swarming,
-            "intruder_id": INTRUDER_ID,
         }

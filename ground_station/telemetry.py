@@ -22,8 +22,11 @@ from agent.messages import Event, GsTelemetry, encode
 
 BLOCK = zenoh.CongestionControl.BLOCK
 HIST_BIN_MS, HIST_BINS = 0.1, 500
-SHOWN = ("capture", "failsafe", "run_end", "serial_error")
+SHOWN = ("capture", "failsafe", "run_end", "serial_error", "fault", "mocap_fault",
+         "natnet_fault", "serial_fault")
 """event kinds also printed on the station's log"""
+FAULT_SHOWN = ("index", "fault", "phase", "bodies", "vehicles", "at_s", "until_s", "early")
+"""the keys of an `event/fault` worth a log line"""
 
 
 class Telemetry:
@@ -98,6 +101,8 @@ class Telemetry:
         shown = {k: v for k, v in data.items() if k not in ("latency_ms", "mission_t", "frame")}
         if kind == "run_end":
             shown = {k: shown.get(k) for k in ("captured", "capturer", "t_capture_s", "reason")}
+        elif kind == "fault":
+            shown = {k: shown[k] for k in FAULT_SHOWN if shown.get(k) not in (None, [])}
         mt = data["mission_t"]
         when = f"mission t = {mt:.2f} s" if mt is not None else f"t = {t:.2f} s"
         print(f"ground-station: {when}: {kind} {shown}", file=self.log, flush=True)

@@ -2,10 +2,11 @@
 
 Sections (see `vehicles/testbed.toml` for a commented example):
 
-- top level `scenario` (optional): the scenario preset or file the flight uses;
-- `[mocap]`: Motive server, multicast or unicast, ports, the NatNet version assumed until the
-  server info arrives, the axis convention (Y-up or Z-up), the origin O, the velocity filter
-  and the staleness timeout;
+- top level `scenario` (optional): the scenario preset or file the flight uses (a relative path
+  is relative to the vehicles file's folder);
+- `[mocap]`: Motive server, multicast or unicast, ports, the NatNet version asked for, how long
+  to wait for the server info, the axis convention (Y-up or Z-up), the origin O, the velocity
+  filter and the staleness timeout;
 - `[serial]`: baud rate, how long to wait for the Arduino's READY, the command timeout;
 - `[flight]` (optional): the take-off, hover and landing settings of the flight sequencer
   (`FlightConfig`; a file without it flies with the defaults);
@@ -56,10 +57,14 @@ class MocapConfig:
     command_port: int = 1510
     data_port: int = 1511
     version: str = "4.1"
-    """NatNet version assumed until the server info says otherwise ("3.0" .. "4.1")"""
+    """NatNet version asked for in NAT_CONNECT ("3.0" .. "4.1"); frames are read with the one
+    the server info names"""
+    info_timeout_s: float = 3.0
+    """no server info after this long: say so, and read the frames by their layout [s]"""
     axis: Axis = Axis.Y_UP
     origin: tuple[float, float] = (0.0, 0.0)
-    """world-frame position of Motive's origin relative to O, subtracted [m]"""
+    """where O is, measured from Motive's origin along the world's x and y axes (subtracted
+    from every mapped position, so O becomes (0, 0)) [m]"""
     velocity_filter: float = 0.6
     """alpha of the velocity low-pass, 1 = plain differences"""
     timeout_s: float = 0.1
@@ -160,15 +165,30 @@ def vehicles_path(name_or_file: str | Path) -> Path:
 
 
 def load_vehicles(name_or_file: str | Path) -> VehiclesConfig:
+    """Load and check a vehicles file; a relative `scenario` path in it is made relative to the
+    file's folder (a preset name stays a name)."""
     path = vehicles_path(name_or_file)
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     try:
-        return vehicles_from_dict(data)
+        cfg = vehicles_from_dict(data)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+    scenario = scenario_beside(cfg.scenario, path.parent)
+    return cfg if scenario == cfg.scenario else dataclasses.replace(cfg, scenario=scenario)
+
+
+def scenario_beside(scenario: str | None, folder: Path) -> str | None:
+    """A vehicles file's `scenario`, resolved from the file's `folder`: a relative path (it ends
+    in .toml or names a folder) is joined to it; a preset name or an absolute path is kept."""
+    if scenario is None:
+        return None
+    p = Path(scenario)
+    if p.is_absolute() or (p.suffix != ".toml" and len(p.parts) == 1):
+        return scenario
+    return str(folder / p)
 
 
 def vehicles_from_dict(data: Mapping[str, Any]) -> VehiclesConfig:
@@ -220,6 +240,7 @@ def validate(cfg: VehiclesConfig) -> None:
     _range("mocap.velocity_filter", m.velocity_filter, 1e-6, 1.0)
     _positive("mocap.timeout_s", m.timeout_s)
     _positive("mocap.keepalive_s", m.keepalive_s)
+    _positive("mocap.info_timeout_s", m.info_timeout_s)
     _range("serial.baud", s.baud, 300, 2_000_000)
     _positive("serial.ready_timeout_s", s.ready_timeout_s)
     _positive("serial.command_timeout_s", s.command_timeout_s)

@@ -16,9 +16,23 @@ so the ground station's serial side runs unchanged without hardware:
 - `--ppm-udp HOST:PORT` sends each PPM frame as a JSON datagram ({"vid", "channels", "failsafe",
   "armed"}) - the trainer-port signal, as the HIL plant's transmitter input.
 
-Standard output, one JSON object per line: {"event": "listening", "port": PATH} once the port is
-open; with `--print`, {"seq", "type", "channels"} for every decoded frame (`channels` holds the
-frame's words), and {"event": "failsafe", "on": BOOL} on every change.
+Faults at the source (`mosquito hil --faults`): with `--swarm S --connect EP` it follows the
+ground station's `event/fault` announcements for its `--vid` (`inject.FaultFollower`):
+
+- serial_unplug: on "start" the pty is closed (both ends) and `--link` removed, as a USB device
+  vanishes; the board is unpowered (no status, no PPM). On "end" a new pty appears behind the
+  same `--link` path and the board boots (USB powers a Nano);
+- arduino_reset: the board reboots at once.
+
+A boot (`--boot-s`, no answer and no PPM meanwhile) ends in the firmware's start state: the
+failsafe values back to its defaults, disarmed, in failsafe, and a READY status with sequence 0.
+
+Standard output, one JSON object per line: {"event": "listening", "port": PATH, "pty": TTY}
+once the port is open (PATH: `--link` if given, else the pty's own path); with `--print`,
+{"seq", "type", "channels", "mono"} for every decoded frame (`channels` holds the frame's words,
+`mono` is time.monotonic() when it was decoded), and {"event": "failsafe", "on": BOOL, "mono"}
+on every change; {"event": "fault", "fault", "phase", "index", "mono"} when it applies a fault
+and {"event": "booted", "mono"} when a boot ends.
 """
 
 from __future__ import annotations
@@ -34,6 +48,7 @@ import tty
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from agent.faults import Fault
 from ground_station import framing
 from ground_station.framing import FrameType, StatusFlag
 
@@ -48,32 +63,47 @@ def clamp(us: int) -> int:
 
 
 class PtyPort:
-    """The device end of a fresh pseudo-terminal pair."""
+    """The device end of a fresh pseudo-terminal pair; with `link`, a symlink at that path
+    names its slave (a stable device path, as /dev/serial/by-id/... is for a USB Arduino)."""
 
-    def __init__(self) -> None:
+    def __init__(self, link: str | None = None) -> None:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)  # no echo, no line discipline: bytes pass untouched
-        self.name = os.ttyname(self.slave)
         # the slave stays open here too, so the master never sees a hang-up between clients
+        self.tty = os.ttyname(self.slave)
+        self.link = link
+        if link:
+            tmp = f"{link}.new"
+            if os.path.lexists(tmp):
+                os.unlink(tmp)
+            os.symlink(self.tty, tmp)
+            os.replace(tmp, link)  # atomic: the path never names a dead pty
+        self.name = link or self.tty
 
     def read(self, timeout: float) -> bytes:
-        ready, _, _ = select.select([self.master], [], [], timeout)
-        if not ready:
-            return b""
         try:
-            return os.read(self.master, 256)
-        except OSError:
+            ready, _, _ = select.select([self.master], [], [], timeout)
+            return os.read(self.master, 256) if ready else b""
+        except (OSError, ValueError):  # closed
+            time.sleep(timeout)
             return b""
 
     def write(self, data: bytes) -> None:
         os.write(self.master, data)
 
     def close(self) -> None:
+        """Close both ends (a reader of the slave sees the device gone) and remove the link."""
         for fd in (self.master, self.slave):
             try:
                 os.close(fd)
             except OSError:
                 pass
+        self.master = self.slave = -1
+        try:
+            if self.link and os.readlink(self.link) == self.tty:
+                os.unlink(self.link)
+        except OSError:
+            pass
 
 
 class UrlPort:
@@ -82,7 +112,7 @@ class UrlPort:
     def __init__(self, url: str, baud: int = 115200) -> None:
         import serial
 
-        self.name = url
+        self.name = self.tty = url
         self.port = serial.serial_for_url(url, baudrate=baud, timeout=0.02)
 
     def read(self, timeout: float) -> bytes:
@@ -111,21 +141,36 @@ class ArduinoState:
 
 
 class FakeArduino:
-    """The emulated board behind one port; `run` until `stop()`."""
+    """The emulated board behind one port; `run` until `stop()`. `reopen()` gives a new port
+    after an unplug (None: this port cannot be unplugged); `emit` prints the fault lines."""
 
     def __init__(self, port, *, channels: int = 8,
                  on_frame: Callable[[framing.Frame], None] | None = None,
                  on_ppm: Callable[[list[int], bool, bool], None] | None = None,
-                 on_failsafe: Callable[[bool], None] | None = None) -> None:
+                 on_failsafe: Callable[[bool], None] | None = None,
+                 reopen: Callable[[], object] | None = None, boot_s: float = 0.05,
+                 emit: Callable[[dict], None] | None = None) -> None:
         self.port = port
-        self.s = ArduinoState(n=channels, pending=list(DEFAULT_FAILSAFE[:channels]),
-                              active=list(DEFAULT_FAILSAFE[:channels]),
-                              failsafe=list(DEFAULT_FAILSAFE[:channels]))
+        self.n = channels
+        self.s = self._boot_state()
         self.decoder = framing.Decoder()
         self.on_frame, self.on_ppm, self.on_failsafe = on_frame, on_ppm, on_failsafe
+        self.reopen, self.boot_s, self.emit = reopen, boot_s, emit or (lambda obj: None)
         self.lock = threading.Lock()
         self._stop = threading.Event()
         self.ppm_frames = 0
+        self.plugged = True
+        self.powered = True
+        """False while unplugged or booting: no status, no PPM"""
+        self.boot_until: float | None = None
+        self.boots = 0
+        self._faults: list[tuple[Fault, str]] = []
+        self._faults_lock = threading.Lock()
+
+    def _boot_state(self) -> ArduinoState:
+        """What ppm.c starts with: its default failsafe values, disarmed, in failsafe."""
+        fs = DEFAULT_FAILSAFE[: self.n]
+        return ArduinoState(n=self.n, pending=list(fs), active=list(fs), failsafe=list(fs))
 
     # ---- serial side ---------------------------------------------------------------------------
     def _status(self) -> None:
@@ -165,18 +210,79 @@ class FakeArduino:
 
     def _serial_loop(self) -> None:
         while not self._stop.is_set():
-            data = self.port.read(0.05)
+            self._apply_faults()
+            if not self.plugged:
+                self._stop.wait(0.02)
+                continue
+            data = self.port.read(0.02)
+            if not self.powered:
+                self._maybe_booted()
+                continue  # a booting board answers nothing
             if data:
                 now = time.monotonic()
                 for f in self.decoder.feed(data):
                     self.handle(f, now)
 
+    # ---- faults (applied on the serial thread, between reads) --------------------------------
+    def fault(self, fault: Fault, phase: str) -> None:
+        """A fault announced for this board (any thread): applied by the serial loop."""
+        with self._faults_lock:
+            self._faults.append((fault, phase))
+
+    def _apply_faults(self) -> None:
+        with self._faults_lock:
+            items, self._faults = self._faults, []
+        for f, phase in items:
+            say = {"event": "fault", "fault": f.kind, "phase": phase, "index": f.index}
+            if f.kind == "serial_unplug" and phase == "start" and self.plugged:
+                if self.reopen is None:
+                    self.emit(say | {"error": "serial_unplug needs --port pty"})
+                    continue
+                self.port.close()  # the device vanishes: its reader sees it gone
+                self.plugged = False
+                self.emit(say | {"mono": time.monotonic()})
+                self._power_off()
+            elif f.kind == "serial_unplug" and phase == "end" and not self.plugged:
+                self.port = self.reopen()
+                self.plugged = True
+                self.decoder = framing.Decoder()
+                self._boot()
+                self.emit(say | {"mono": time.monotonic(), "port": self.port.name,
+                                 "pty": self.port.tty})
+            elif f.kind == "arduino_reset" and phase == "start" and self.plugged:
+                self.emit(say | {"mono": time.monotonic()})
+                self._power_off()
+                self._boot()
+
+    def _power_off(self) -> None:
+        """The power goes (unplugged, or a reset): no output; the state is lost."""
+        with self.lock:
+            was_failsafe = self.s.in_failsafe
+            self.powered = False
+            self.s = self._boot_state()
+        if not was_failsafe and self.on_failsafe:
+            self.on_failsafe(True)
+
+    def _boot(self) -> None:
+        self.powered = False
+        self.boot_until = time.monotonic() + self.boot_s
+
+    def _maybe_booted(self) -> None:
+        if self.boot_until is None or time.monotonic() < self.boot_until:
+            return
+        with self.lock:
+            self.boot_until = None
+            self.powered = True
+            self.boots += 1
+            self._status()  # READY at boot, sequence 0
+        self.emit({"event": "booted", "mono": time.monotonic()})
+
     # ---- PPM side ------------------------------------------------------------------------------
     def frame_boundary(self, now: float) -> tuple[list[int], bool]:
         """The sync gap: swap the double buffer or fall back to failsafe; the next frame."""
-        s = self.s
         changed = False
         with self.lock:
+            s = self.s
             fs = not s.armed or now - s.last_valid >= FAILSAFE_S
             if fs:
                 s.active = list(s.failsafe)
@@ -196,10 +302,11 @@ class FakeArduino:
         t_next = time.monotonic()
         while not self._stop.is_set():
             t_next += FRAME_S
-            channels, fs = self.frame_boundary(time.monotonic())
-            self.ppm_frames += 1
-            if self.on_ppm:
-                self.on_ppm(channels, fs, self.s.armed)
+            if self.powered:
+                channels, fs = self.frame_boundary(time.monotonic())
+                self.ppm_frames += 1
+                if self.on_ppm:
+                    self.on_ppm(channels, fs, self.s.armed)
             delay = t_next - time.monotonic()
             if delay < -FRAME_S:  # we were stalled: do not emit a burst of stale frames
                 t_next = time.monotonic()
@@ -248,31 +355,51 @@ def main(args) -> int:
             sys.stdout.write(json.dumps(obj) + "\n")
             sys.stdout.flush()
 
+    if args.link and args.port != "pty":
+        raise HardwareError("--link names a pty's stable path: give --port pty with it")
+
+    def make_port():
+        return PtyPort(args.link) if args.port == "pty" else UrlPort(args.port, args.baud)
+
     try:
-        port = PtyPort() if args.port == "pty" else UrlPort(args.port, args.baud)
+        port = make_port()
     except Exception as exc:  # serial.SerialException and OSError
         raise HardwareError(f"cannot open {args.port!r}: {exc}; give a serial URL or 'pty'"
                             ) from None
     on_frame = on_failsafe = None
     if args.print:
         def on_frame(f: framing.Frame) -> None:
-            emit({"seq": f.seq, "type": f.type, "channels": list(f.words)})
+            emit({"seq": f.seq, "type": f.type, "channels": list(f.words),
+                  "mono": time.monotonic()})
 
         def on_failsafe(on: bool) -> None:
-            emit({"event": "failsafe", "on": on})
+            emit({"event": "failsafe", "on": on, "mono": time.monotonic()})
     on_ppm = _udp_sender(args.ppm_udp, args.vid) if args.ppm_udp else None
     board = FakeArduino(port, channels=args.channels, on_frame=on_frame, on_ppm=on_ppm,
-                        on_failsafe=on_failsafe)
+                        on_failsafe=on_failsafe, boot_s=args.boot_s, emit=emit,
+                        reopen=make_port if args.port == "pty" else None)
+    follower = None
+    if args.swarm:
+        from ground_station.hil.inject import FaultFollower
+
+        def mine(fault: Fault, phase: str) -> None:
+            if args.vid in fault.vehicles:
+                board.fault(fault, phase)
+
+        follower = FaultFollower(args, mine)
     signal.signal(signal.SIGINT, lambda *_: board.stop())
     signal.signal(signal.SIGTERM, lambda *_: board.stop())
-    emit({"event": "listening", "port": port.name})
+    emit({"event": "listening", "port": port.name, "pty": port.tty,
+          "following": follower is not None})
     try:
         board.run()
     finally:
-        port.close()
+        if follower is not None:
+            follower.close()
+        board.port.close()
     c = board.decoder.counts
     print(f"fake-arduino: {c.frames} frames, {c.crc_errors} bad CRC, {c.length_errors} bad "
-          f"length, {board.ppm_frames} PPM frames", file=sys.stderr)
+          f"length, {board.ppm_frames} PPM frames, {board.boots} reboots", file=sys.stderr)
     return 0
 
 
@@ -287,7 +414,16 @@ def add_args(parser) -> None:
                         metavar="N", help="PPM channels (default 8)")
     parser.add_argument("--ppm-udp", default=None, metavar="HOST:PORT",
                         help="send every PPM frame as a JSON datagram (the HIL plant's input)")
-    parser.add_argument("--vid", type=int, default=0, help="vehicle id put in the datagrams")
+    parser.add_argument("--vid", type=int, default=0,
+                        help="vehicle id put in the datagrams (and whose faults it follows)")
+    parser.add_argument("--link", default=None, metavar="PATH",
+                        help="with --port pty: a symlink at PATH names the pty (a stable path "
+                        "that survives serial_unplug, as /dev/serial/by-id/... does)")
+    parser.add_argument("--boot-s", type=float, default=0.05, metavar="S",
+                        help="how long a reboot (arduino_reset, replug) stays silent [s]")
+    from ground_station.hil.inject import add_fault_args
+
+    add_fault_args(parser)
 
 
 if __name__ == "__main__":

@@ -3,8 +3,9 @@
 `FakeMotive` is the server side of NatNet: a command socket that answers NAT_CONNECT with
 NAT_SERVERINFO (its NatNet version, a 10 MHz host clock, the data port, multicast or not),
 registers unicast clients and keeps them while they send NAT_KEEPALIVE, and answers other
-requests with NAT_UNRECOGNIZED_REQUEST; `send` packs a frame with `natnet.pack` and sends it to
-the multicast group's data port and/or every unicast client. Frame timestamps are Motive's: the
+requests with NAT_UNRECOGNIZED_REQUEST; `send` packs a frame with `natnet.pack` (`frame`) and
+sends it (`transmit`, which also sends held frames back to back) to the multicast group's data
+port or every unicast client. Frame timestamps are Motive's: the
 frame time [s], and the three host-clock stamps (mid-exposure, data received, transmit) that
 give the latency figures.
 
@@ -16,8 +17,23 @@ vehicles file names, in its axis convention (Y-up or Z-up) and origin:
 - without: a simulator run of the scenario (`simulator.model.WorldModel` stepped with
   `agent.controller.decide`, every guardian in-process), for trying a ground station alone.
 
+Motive's measurement noise is on every sample (`--noise-m`, 0.1 mm on positions and a tenth
+of that on the quaternion, seeded), so a pose repeats bit for bit only when a fault freezes it.
 `--drop-body RB:T0:T1` reports rigid body RB as not tracked from T0 to T1 s (a dropout test).
-It prints {"event": "ready", "command_port", "data_port", "ppm_port", "version"} once serving.
+
+Faults at the source (`mosquito hil --faults`): with `--swarm S --connect EP` it follows the
+ground station's `event/fault` announcements (`inject.FaultFollower`) and applies the mocap
+kinds from a "start" to its "end" (`inject.SourceFaults`): freeze (the body's streamed pose of the
+first faulted frame, repeated), body_missing, body_untracked, frames_lost (the frames
+`Fault.loses_frame` names never leave), frames_burst (frames held and sent `burst` at once);
+motive_restart on its "start": nothing streamed and no request answered for down_s, unicast
+clients forgotten, then frame numbers and frame times start over and a NAT_CONNECT is answered
+with the server info again. Each start and end it applies is a JSON line {"event": "fault",
+"fault", "phase", "index", "frame", "mono": time.monotonic()} (ends also say what was lost or
+burst), so a test can time the station's detection from the source.
+
+It prints {"event": "ready", "command_port", "data_port", "ppm_port", "version", "following"}
+once serving (and following, with --swarm), and {"event": "end", "frames", "counts"} at the end.
 """
 
 from __future__ import annotations
@@ -29,6 +45,9 @@ import threading
 import time
 from collections import Counter
 
+import numpy as np
+
+from ground_station.hil.inject import SourceFaults
 from ground_station.natnet import pack
 from ground_station.natnet.parse import (
     NAT_CONNECT,
@@ -67,6 +86,8 @@ class FakeMotive:
                                 0 if local.startswith("127.") else 1)
         self.clients: dict[tuple[str, int], float] = {}
         self.counts: Counter[str] = Counter()
+        self.down = False
+        """restarting (motive_restart): nothing streamed, no request answered"""
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, daemon=True, name="motive-cmd")
@@ -89,6 +110,9 @@ class FakeMotive:
                 continue
             except OSError:
                 return
+            if self.down:
+                self.counts["requests_while_down"] += 1
+                continue
             try:
                 msg = parse(data, self.version)
             except NatNetError:
@@ -113,21 +137,20 @@ class FakeMotive:
                 self.counts["other_requests"] += 1
                 self.cmd.sendto(pack.packet(NAT_UNRECOGNIZED_REQUEST, b""), addr)
 
-    def send(self, frame_number: int, t: float, bodies: list[RigidBody],
-             t_exposure_ticks: int | None = None) -> FrameOfData:
-        """Stream one frame: multicast to the data port and/or to each live unicast client."""
+    def frame(self, frame_number: int, t: float, bodies: list[RigidBody],
+              t_exposure_ticks: int | None = None) -> tuple[FrameOfData, bytes]:
+        """One frame and its packet, stamped now (Motive's frame time `t` [s] and host clock)."""
         tx = self.ticks()
         mid = t_exposure_ticks if t_exposure_ticks is not None else tx - self.clock_hz // 200
         frame = FrameOfData(
             frame=int(frame_number), rigid_bodies=tuple(bodies), timestamp=float(t),
             stamp_mid_exposure=mid, stamp_data_received=mid + self.clock_hz // 500,
             stamp_transmit=tx, precision_s=int(t), precision_frac=int((t % 1.0) * 2**32))
-        raw = pack.frame_of_data(frame, self.version)
-        if self.multicast:
-            try:
-                self.out.sendto(raw, (self.group, self.data_port))
-            except OSError:
-                self.counts["send_errors"] += 1
+        return frame, pack.frame_of_data(frame, self.version)
+
+    def transmit(self, *raws: bytes) -> None:
+        """Send frames' packets, back to back: multicast to the data port, or to each live
+        unicast client."""
         now = time.monotonic()
         with self._lock:
             gone = [a for a, seen in self.clients.items() if now - seen > self.client_timeout_s]
@@ -135,14 +158,33 @@ class FakeMotive:
                 del self.clients[a]
                 self.counts["clients_expired"] += 1
             clients = list(self.clients)
-        if not self.multicast:
-            for addr in clients:
+        sock, targets = ((self.out, [(self.group, self.data_port)]) if self.multicast
+                         else (self.cmd, clients))
+        for raw in raws:
+            for addr in targets:
                 try:
-                    self.cmd.sendto(raw, addr)
+                    sock.sendto(raw, addr)
                 except OSError:
                     self.counts["send_errors"] += 1
-        self.counts["frames"] += 1
+            self.counts["frames"] += 1
+
+    def send(self, frame_number: int, t: float, bodies: list[RigidBody],
+             t_exposure_ticks: int | None = None) -> FrameOfData:
+        """Stream one frame: multicast to the data port and/or to each live unicast client."""
+        frame, raw = self.frame(frame_number, t, bodies, t_exposure_ticks)
+        self.transmit(raw)
         return frame
+
+    def go_down(self) -> None:
+        """Motive stops (motive_restart): no frames, no answers, its unicast clients forgotten."""
+        with self._lock:
+            self.down = True
+            self.clients.clear()
+        self.counts["restarts"] += 1
+
+    def come_up(self) -> None:
+        """Motive is back: it answers a NAT_CONNECT with its server info again."""
+        self.down = False
 
     def close(self) -> None:
         self._stop.set()
@@ -150,12 +192,28 @@ class FakeMotive:
         self.cmd.close()
         self.out.close()
 
+PPM_SILENCE_S = 0.5
+"""a transmitter without PPM for this long has lost its trainer signal: motors off [s] (a
+machine stall of the fake Arduino is shorter; its 22.5 ms frames normally never pause)"""
+
+def noisy(body: RigidBody, rng: np.random.Generator, sigma_m: float) -> RigidBody:
+    """A sample with Motive's measurement noise: gaussian, sigma_m [m] on the position and
+    sigma_m / 10 on the (renormalised) quaternion; sigma_m = 0: exact."""
+    if sigma_m <= 0.0:
+        return body
+    pos = np.asarray(body.pos) + rng.normal(0.0, sigma_m, 3)
+    q = np.asarray(body.quat) + rng.normal(0.0, sigma_m / 10.0, 4)
+    q /= np.linalg.norm(q)
+    return RigidBody(body.id, tuple(pos.tolist()), tuple(q.tolist()), body.mean_error,
+                     body.params)
+
 
 # ---- the command ---------------------------------------------------------------------------
 
 
 class _PpmInput:
-    """PPM datagrams from the fake Arduinos -> the plant's channels."""
+    """PPM datagrams from the fake Arduinos -> the plant's channels; a transmitter silent for
+    `PPM_SILENCE_S` (its Arduino unplugged or rebooting) is silenced in the plant."""
 
     def __init__(self, port: int) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -163,19 +221,29 @@ class _PpmInput:
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
         self.counts: Counter[str] = Counter()
+        self.heard: dict[int, float] = {}
+        """vid -> monotonic time of its latest datagram"""
 
     def drain(self, plant) -> None:
+        now = time.monotonic()
         while True:
             try:
                 data = self.sock.recv(4096)
             except BlockingIOError:
-                return
+                break
             try:
                 msg = json.loads(data)
-                plant.set_channels(int(msg["vid"]), [int(x) for x in msg["channels"]])
+                vid = int(msg["vid"])
+                plant.set_channels(vid, [int(x) for x in msg["channels"]])
+                self.heard[vid] = now
                 self.counts["ppm"] += 1
             except (ValueError, KeyError, TypeError):
                 self.counts["bad_ppm"] += 1
+        for vid, t in list(self.heard.items()):
+            if now - t > PPM_SILENCE_S:
+                plant.silence(vid)
+                del self.heard[vid]
+                self.counts["ppm_silences"] += 1
 
 
 class SimSource:
@@ -248,35 +316,65 @@ def main(args) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    print(json.dumps({"event": "ready", "command_port": server.command_port,
-                      "data_port": server.data_port, "ppm_port": ppm.port if ppm else None,
-                      "version": args.version, "multicast": multicast, "rate_hz": rate}),
-          flush=True)
-    frame_no, t0 = 0, time.monotonic()
+    out_lock = threading.Lock()
+
+    def emit(obj: dict) -> None:
+        with out_lock:
+            print(json.dumps(obj), flush=True)
+
+    faults = SourceFaults({v.id: v.rigid_body for v in vcfg.vehicles}, emit)
+    follower = None
+    if args.swarm:
+        from ground_station.hil.inject import FaultFollower
+
+        follower = FaultFollower(args, faults.on_fault)
+    noise = np.random.default_rng([seed, 0x4E01])
+    emit({"event": "ready", "command_port": server.command_port,
+          "data_port": server.data_port, "ppm_port": ppm.port if ppm else None,
+          "version": args.version, "multicast": multicast, "rate_hz": rate,
+          "following": follower is not None})
+    k, frame_no, t0, up_at, restarting = 0, 0, time.monotonic(), None, None
     try:
         while not stop.is_set():
             if ppm is not None:
                 ppm.drain(source)
             source.step()
-            frame_no += 1
-            t = frame_no / rate
-            bodies = []
-            for v, (xyz, yaw) in zip(vcfg.vehicles, source.poses(), strict=True):
-                tracked = not any(rb == v.rigid_body and a <= t < b for rb, a, b in drops)
-                bodies.append(RigidBody(v.rigid_body, from_world(xyz, m.axis, m.origin),
-                                        yaw_quat(yaw, m.axis), 0.0003, 1 if tracked else 0))
-            server.send(frame_no, t, bodies)
-            if args.duration and t >= args.duration:
+            k += 1
+            t_plant = k / rate
+            restart, flushed = faults.apply(frame_no + 1)
+            server.transmit(*flushed)
+            if restart is not None and up_at is None:
+                server.go_down()
+                restarting, up_at = restart, time.monotonic() + restart.down_s
+                faults.say(restart, "start", frame_no)
+            if up_at is not None and time.monotonic() >= up_at:
+                server.come_up()
+                up_at, frame_no = None, 0  # a new Motive: frame numbers and times start over
+                faults.say(restarting, "end", 0)
+            if up_at is None:
+                frame_no += 1
+                bodies = []
+                for v, (xyz, yaw) in zip(vcfg.vehicles, source.poses(), strict=True):
+                    tracked = not any(rb == v.rigid_body and a <= t_plant < b
+                                      for rb, a, b in drops)
+                    bodies.append(noisy(RigidBody(
+                        v.rigid_body, from_world(xyz, m.axis, m.origin), yaw_quat(yaw, m.axis),
+                        0.0003, 1 if tracked else 0), noise, args.noise_m))
+                _, raw = server.frame(frame_no, frame_no / rate, faults.bodies(bodies))
+                server.transmit(*faults.release(frame_no, raw))
+            if args.duration and t_plant >= args.duration:
                 break
-            delay = t0 + frame_no / rate - time.monotonic()
+            delay = t0 + k / rate - time.monotonic()
             if delay > 0:
                 stop.wait(delay)
     finally:
+        if follower is not None:
+            follower.close()
         server.close()
-    counts = dict(server.counts)
+    counts = dict(server.counts) | dict(faults.counts)
     if ppm is not None:
         counts.update(ppm.counts)
-    print(json.dumps({"event": "end", "frames": frame_no, "counts": counts}), flush=True)
+    emit({"event": "end", "frames": server.counts["frames"], "ticks": k, "counts": counts})
     return 0
 
 
@@ -303,6 +401,12 @@ def add_args(parser) -> None:
                         help="report rigid body RB untracked from T0 to T1 s (repeatable)")
     parser.add_argument("--duration", type=float, default=None, metavar="T",
                         help="stop after T s of frames")
+    parser.add_argument("--noise-m", type=float, default=1e-4, metavar="SIGMA",
+                        help="Motive's measurement noise on positions [m] (default 1e-4; 0: "
+                        "exact samples, which repeat bit for bit when nothing moves)")
+    from ground_station.hil.inject import add_fault_args
+
+    add_fault_args(parser)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,9 @@ fake Arduinos emit:
 - vertical: a_z = k_T (throttle - hover_true) - c_z v_z [m/s^2], with the true hover throttle a
   little off the configured one (the altitude hold's integrator has work to do); the floor at
   z = 0 stops a descent, and a vehicle below `airborne_z` does not move in the plane;
-- heading: d psi/dt = k_psi (rudder - 1500) [rad/s], the Nano QX's rudder commands a yaw rate.
+- heading: d psi/dt = k_psi (rudder - 1500) [rad/s], the Nano QX's rudder commands a yaw rate;
+- a transmitter without PPM (never heard, or `silence`d: its Arduino unplugged or rebooting)
+  leaves the motors off.
 
 Initial state: the guardians' positions drawn as the world draws them (`default_rng(seed)`,
 `initial_guardians`), at rest on the floor, headings uniform from a separate stream. The HIL
@@ -71,6 +73,12 @@ class Plant:
     def set_channels(self, vid: int, channels: list[int]) -> None:
         if 0 <= vid < self.n and len(channels) >= 4:
             self.channels[vid] = list(channels)
+
+    def silence(self, vid: int) -> None:
+        """Vehicle `vid`'s transmitter lost its trainer signal (its Arduino unplugged or
+        rebooting): motors off, as with no PPM at all."""
+        if 0 <= vid < self.n:
+            self.channels[vid] = None
 
     def step(self) -> None:
         c, dt = self.cfg, self.dt

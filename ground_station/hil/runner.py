@@ -10,10 +10,18 @@ line or a liveliness token, never a sleep): host a Zenoh router on a free loopba
 the plant and fake Motive, read its ports from its "ready" line; start one fake Arduino per
 vehicle (`--port pty`), read the pty paths; write a vehicles file for N vehicles from the
 template's [sticks] and start the ground station on those ptys, wait for `alive/gs/0`; start the
-N agents and wait for their tokens. The ground station waits for tracking and agents, arms,
-takes off, hovers, flies the mission, lands and exits with its summary; then everything is torn
-down (SIGINT, grace, SIGKILL of each process group: `simulator.supervise`) and the summary
-printed.
+N agents and wait for their tokens. Each fake Arduino's pty is named by a stable symlink in a
+directory of the runner's (the vehicle's `serial` path, as /dev/serial/by-id/... on a lab PC).
+The ground station waits for tracking and agents, arms, takes off, hovers, flies the mission,
+lands and exits with its summary; then everything is torn down (SIGINT, grace, SIGKILL of each
+process group: `simulator.supervise`) and the summary printed.
+
+`--faults FILE` (`agent.faults`, context "hil") is validated before anything starts; its
+schedule goes into the run metadata. The station gets `--faults FILE --faults-at-source`: it
+announces each fault as an `event/fault` at its mission time and injects nothing itself; the
+fake Motive and the fake Arduinos (`--swarm S --connect EP`, following those announcements
+through `inject.FaultFollower`) inject at the source, and each fake Arduino prints every frame it
+decodes (`--print`): what each vehicle got, for the logs.
 """
 
 from __future__ import annotations
@@ -68,10 +76,17 @@ class Hil:
             overrides["timing.duration_s"] = args.duration
         self.scenario = load_scenario(args.scenario, overrides)  # refused before anything starts
         self.n = self.scenario.swarm.n
+        self.faults = None
+        if getattr(args, "faults", None):
+            from agent.faults import HIL, load_faults
+
+            self.faults = load_faults(args.faults, self.scenario, context=HIL)
         self.swarm = f"hil-{uuid.uuid4().hex[:8]}"
         self.keys = Keys(self.swarm)
         self.children: list[Child] = []
         self.tokens: Tokens | None = None
+        self._ttys = tempfile.TemporaryDirectory(prefix="mosquito-hil-tty-")
+        """where the stable serial paths (symlinks to the fake Arduinos' ptys) live"""
 
     def _open(self) -> None:
         from agent.transport import free_tcp_port, make_config, open_session
@@ -103,7 +118,8 @@ class Hil:
             "scenario": self.scenario.to_dict(), "seed": self.scenario.seed, "swarm": self.swarm,
             "agents": self.n, "mode": "hil", "package_version": __version__,
             "host": _socket.gethostname(), "endpoint": self.endpoint, "command": sys.argv,
-            "started_unix_s": time.time()}, indent=1))
+            "started_unix_s": time.time(),
+            "faults": self.faults.describe() if self.faults else []}, indent=1))
         rec = self._start("recorder", ["-m", "logs.recorder", "--swarm", self.swarm, "--out",
                                        str(path), "--metadata-json", str(meta), "--connect",
                                        self.endpoint])
@@ -130,15 +146,18 @@ class Hil:
                  "data_port": data_port, "command_port": 1510, "velocity_filter": 1.0}
         vehicles = self.log_dir / "vehicles.toml"
         vehicles.write_text(vehicles_toml(a.vehicles, self.n, mocap, str(scenario_file)))
+        follow = ["--swarm", self.swarm, "--connect", self.endpoint] if self.faults else []
         plant = self._start("plant", [
             "-m", "ground_station.hil.fake_motive", "--vehicles", str(vehicles), "--scenario",
             str(scenario_file), "--seed", str(s.seed), "--rate", str(rate), "--ppm-port", "0",
             "--command-port", "0", "--data-port", str(data_port), f"--{transport}",
-            "--local", "127.0.0.1"])
+            "--local", "127.0.0.1", *follow])
         ready = self._wait("the plant's ready line", lambda: self._line(plant, "ready"), [plant])
         boards = [self._start(f"arduino{i}", [
-            "-m", "ground_station.hil.fake_arduino", "--port", "pty", "--ppm-udp",
-            f"127.0.0.1:{ready['ppm_port']}", "--vid", str(i)]) for i in range(self.n)]
+            "-m", "ground_station.hil.fake_arduino", "--port", "pty", "--link",
+            str(Path(self._ttys.name) / f"arduino{i}"), "--ppm-udp",
+            f"127.0.0.1:{ready['ppm_port']}", "--vid", str(i),
+            *(["--print", *follow] if self.faults else [])]) for i in range(self.n)]
         ptys = [self._wait(f"fake Arduino {i}'s pty", lambda b=b: self._line(b, "listening"),
                            [plant, b])["port"] for i, b in enumerate(boards)]
         gs_args = ["-m", "agent.cli", "ground-station", "--vehicles", str(vehicles), "--swarm",
@@ -149,6 +168,8 @@ class Hil:
             gs_args += ["--serial", p]
         if a.no_intruder:
             gs_args.append("--no-intruder")
+        if self.faults:
+            gs_args += ["--faults", str(Path(a.faults).resolve()), "--faults-at-source"]
         bypass = getattr(a, "bypass_agents", False)
         if bypass:
             gs_args.append("--bypass-agents")
@@ -179,6 +200,7 @@ class Hil:
             summary["record"] = (recorder.json_lines() or [{}])[-1]
         summary["hil"] = {"startup_s": startup_s, "wall_s": time.monotonic() - t_start,
                           "rate_hz": rate, "transport": transport, "swarm": self.swarm,
+                          "faults": len(self.faults.faults) if self.faults else 0,
                           "exit_codes": {c.name: code for c, code in
                                          zip(others, codes, strict=True)},
                           "plant": (self._line(plant, "end") or {}).get("counts", {})}
@@ -190,6 +212,7 @@ class Hil:
             self.tokens.undeclare()
         if getattr(self, "session", None) is not None:
             self.session.close()
+        self._ttys.cleanup()
 
 
 def format_summary(s: dict[str, Any]) -> str:

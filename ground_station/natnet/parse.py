@@ -26,6 +26,10 @@ Latency: (transmit - data received) / clock frequency is Motive's software laten
 (transmit - mid-exposure) / clock frequency the system latency (0 when the cameras cannot
 measure it); the clock frequency comes from the server info.
 
+The version is not in a frame: it comes from the server info. A client that never got one can
+read it from a frame's layout (`detect_version`): 4.1+ frames carry byte counts, 4.0 frames the
+precision timestamp, 3.x neither (3.0 and 3.1 frames are laid out alike).
+
 A short, corrupt, oversized or unknown packet raises a `NatNetError` subclass whose `reason`
 names a counter; nothing here raises IndexError or struct.error on bad input.
 """
@@ -274,6 +278,29 @@ def parse(packet: bytes | memoryview, version: Version):
     if msg_id == NAT_SERVERINFO:
         return parse_server_info(packet, HEADER.size, HEADER.size + size)
     return OtherMessage(msg_id, bytes(packet[HEADER.size : HEADER.size + size]))
+
+
+LAYOUTS: tuple[Version, ...] = ((4, 1), (4, 0), (3, 1))
+"""the frame layouts that differ: 4.1+ (section byte counts), 4.0 (precision timestamp), 3.x"""
+
+
+def is_frame(packet: bytes | memoryview) -> bool:
+    """A NAT_FRAMEOFDATA packet (by its header only; nothing else is checked)."""
+    return len(packet) >= HEADER.size and HEADER.unpack_from(packet, 0)[0] == NAT_FRAMEOFDATA
+
+
+def detect_version(packet: bytes | memoryview) -> Version | None:
+    """The NatNet version of a frame-of-data packet from its layout alone: the one layout of
+    `LAYOUTS` that reads it to its last byte ((3, 1) stands for 3.0 and 3.1), or None when no
+    layout or more than one does (a frame too degenerate to tell; try the next one)."""
+    fits = []
+    for version in LAYOUTS:
+        try:
+            if isinstance(parse(packet, version), FrameOfData):
+                fits.append(version)
+        except NatNetError:
+            pass
+    return fits[0] if len(fits) == 1 else None
 
 
 def parse_server_info(packet, start: int, end: int) -> ServerInfo:

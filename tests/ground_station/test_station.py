@@ -35,7 +35,9 @@ YAW = [0.3, -1.0, 2.0]
 
 
 class Plant:
-    """Static hovering bodies streamed at 50 Hz; body 3 can be made untracked."""
+    """Static hovering bodies streamed at 50 Hz; body 3 can be made untracked. Each height
+    carries a +-1 um jitter, Motive's noise in miniature (a sample repeated to the bit is a
+    frozen body to the station), which leaves the planar poses exact."""
 
     def __init__(self, motive: FakeMotive):
         self.motive = motive
@@ -48,8 +50,10 @@ class Plant:
     def _run(self):
         while not self._stop.wait(0.02):
             self.frame += 1
-            bodies = [RigidBody(i + 1, from_world(HOVER[i], Axis.Y_UP), yaw_quat(YAW[i], Axis.Y_UP),
-                                0.0002, 0 if i + 1 in self.untracked else 1) for i in range(N)]
+            jitter = np.array([0.0, 0.0, 1e-6 * (-1) ** self.frame])
+            bodies = [RigidBody(i + 1, from_world(HOVER[i] + jitter, Axis.Y_UP),
+                                yaw_quat(YAW[i], Axis.Y_UP), 0.0002,
+                                0 if i + 1 in self.untracked else 1) for i in range(N)]
             self.motive.send(self.frame, self.frame * 0.02, bodies)
 
     def stop(self):

@@ -111,3 +111,26 @@ def test_flight_settings_default_to_the_sequencer_s_values():
     refused(d, "flight.land_rate = 0.0 must be > 0")
     d["flight"] = {"descent": 1.0}
     refused(d, r"unknown key\(s\) flight.descent")
+
+
+def test_a_relative_scenario_resolves_from_the_vehicles_file_s_folder(tmp_path, monkeypatch):
+    import tomli_w
+
+    from agent.config import load_scenario, scenario_toml
+
+    lab = tmp_path / "lab"
+    (lab / "scenarios").mkdir(parents=True)
+    scenario_file = lab / "scenarios" / "x.toml"
+    scenario_file.write_text(scenario_toml(load_scenario("testbed", {"name": "x-lab"})))
+    d = example()
+    for scenario in ("scenarios/x.toml", "./scenarios/x.toml"):
+        d["scenario"] = scenario
+        (lab / "vehicles.toml").write_text(tomli_w.dumps(d))
+        monkeypatch.chdir(tmp_path)  # another folder: the path is not the current one's
+        cfg = load_vehicles(lab / "vehicles.toml")
+        assert cfg.scenario == str(lab / scenario)
+        assert load_scenario(cfg.scenario).name == "x-lab"
+    for kept in ("testbed", str(scenario_file)):  # a preset name, an absolute path: as written
+        d["scenario"] = kept
+        (lab / "vehicles.toml").write_text(tomli_w.dumps(d))
+        assert load_vehicles(lab / "vehicles.toml").scenario == kept

@@ -62,8 +62,9 @@ def test_fake_arduino_process_over_a_pty(procs):
     finally:
         link.close()
     frames = [x for x in out.items if "seq" in x]
-    assert all(set(x) == {"seq", "type", "channels"} for x in frames)
-    by_seq = {x["seq"]: x for x in frames}
+    assert all(set(x) == {"seq", "type", "channels", "mono"} for x in frames)
+    assert [x["mono"] for x in frames] == sorted(x["mono"] for x in frames)
+    by_seq = {x["seq"]: {k: v for k, v in x.items() if k != "mono"} for x in frames}
     for s, values in sent:
         assert by_seq[s] == {"seq": s, "type": FrameType.CHANNELS, "channels": values}
     assert 200 not in by_seq
@@ -92,3 +93,114 @@ def test_ppm_double_buffer_and_failsafe_in_process():
     board.handle(framing.Frame(FrameType.CHANNELS, 4, (5000, 100, 1500, 1500)), t + 0.2)
     assert board.frame_boundary(t + 0.21) == ([2200, 800, 1500, 1500], False)  # clamped
     port.close()
+
+
+def _fault(kind: str, index: int = 0):
+    from agent.faults import Fault
+
+    return Fault(index=index, kind=kind, start=0, end=1, vehicles=(0,))
+
+
+class Host:
+    """A bare host end on a serial path (serial_for_url), frames out, status frames in."""
+
+    def __init__(self, path: str):
+        import serial
+
+        self.port = serial.serial_for_url(path, baudrate=115200, timeout=0.02)
+        self.decoder = framing.Decoder(types=frozenset({int(FrameType.STATUS)}))
+        self.statuses: list[framing.Frame] = []
+        self.seq = 0
+
+    def send(self, ftype: int, words) -> None:
+        self.seq = self.seq % 255 + 1
+        self.port.write(framing.encode(ftype, self.seq, tuple(words)))
+
+    def poll(self) -> list[framing.Frame]:
+        self.statuses += self.decoder.feed(self.port.read(256))
+        return self.statuses
+
+    def fly(self, board) -> None:
+        """READY, configure, arm, stream channels until the board follows."""
+        def ready():
+            self.send(FrameType.ARM, [0])  # a ping: opening flushed the boot status
+            return any(StatusFlag.READY in f.flags for f in self.poll())
+        wait_for(ready, 10, "READY")
+        self.send(FrameType.CONFIG, [1100, 1500, 1500, 1500])
+        self.send(FrameType.ARM, [1])
+
+        def following():
+            self.send(FrameType.CHANNELS, [1300, 1500, 1500, 1500])
+            self.poll()
+            return board.s.armed and board.s.failsafe[0] == 1100 and not board.s.in_failsafe
+        wait_for(following, 10, "the board armed, configured and following")
+
+
+def test_unplug_replug_and_reset_behind_one_stable_path(tmp_path):
+    """serial_unplug closes the pty and removes the path; the replug is a new pty behind the
+    same path and a boot; arduino_reset reboots: READY with sequence 0, disarmed, the
+    firmware's failsafe values."""
+    import os
+
+    import serial
+
+    from ground_station.hil.fake_arduino import DEFAULT_FAILSAFE
+
+    link = str(tmp_path / "arduino0")
+    said, ppm, failsafe = [], [], []
+    board = FakeArduino(PtyPort(link), channels=4, reopen=lambda: PtyPort(link),
+                        emit=said.append, boot_s=0.05,
+                        on_ppm=lambda ch, fs, armed: ppm.append((ch, fs)),
+                        on_failsafe=failsafe.append)
+    threading.Thread(target=board.run, daemon=True).start()
+    hosts = []
+    try:
+        hosts.append(Host(link))
+        hosts[0].fly(board)
+        board.fault(_fault("serial_unplug"), "start")
+        wait_for(lambda: not os.path.lexists(link), 10, "the device gone")
+        wait_for(lambda: failsafe and failsafe[-1] is True, 10, "the board off")
+        n_ppm = len(ppm)
+
+        def dead():
+            try:
+                hosts[0].send(FrameType.CHANNELS, [1300, 1500, 1500, 1500])
+                hosts[0].poll()
+            except (serial.SerialException, OSError):
+                return True
+        wait_for(dead, 10, "the host's port failing")
+        assert len(ppm) == n_ppm  # unpowered: no PPM
+        board.fault(_fault("serial_unplug"), "end")
+        wait_for(lambda: os.path.lexists(link), 10, "the device back")
+        wait_for(lambda: board.boots == 1, 10, "the boot")
+        hosts.append(Host(link))  # the same path as before: the station reopens what it knows
+        host = hosts[-1]  # (opening flushes the boot status, as with a real Nano: ping)
+        host.send(FrameType.ARM, [0])
+        wait_for(lambda: host.poll(), 10, "a status")
+        boot = host.statuses[0]
+        assert boot.seq == host.seq and StatusFlag.READY in boot.flags
+        assert StatusFlag.ARMED not in boot.flags and StatusFlag.FAILSAFE in boot.flags
+        assert board.s.failsafe == list(DEFAULT_FAILSAFE[:4])
+        host.fly(board)
+        assert len(ppm) > n_ppm  # the PPM runs again
+        # a reset: state back to the firmware's, READY again with sequence 0
+        host.statuses.clear()
+        board.fault(_fault("arduino_reset", 1), "start")
+        wait_for(lambda: board.boots == 2, 10, "the reboot")
+        wait_for(lambda: any(f.seq == 0 for f in host.poll()), 10, "the boot status")
+        boot = next(f for f in host.statuses if f.seq == 0)
+        assert StatusFlag.READY in boot.flags and StatusFlag.ARMED not in boot.flags
+        assert board.s.failsafe == list(DEFAULT_FAILSAFE[:4]) and not board.s.armed
+        wait_for(lambda: ppm[-1] == (list(DEFAULT_FAILSAFE[:4]), True), 10,
+                 "the firmware's failsafe values on the PPM")
+    finally:
+        board.stop()
+        for h in hosts:
+            h.port.close()
+        board.port.close()
+    kinds = [(x.get("event"), x.get("fault"), x.get("phase")) for x in said]
+    assert kinds == [("fault", "serial_unplug", "start"), ("fault", "serial_unplug", "end"),
+                     ("booted", None, None), ("fault", "arduino_reset", "start"),
+                     ("booted", None, None)]
+    assert said[1]["port"] == link and failsafe.count(True) >= 2
+    assert not os.path.lexists(link)  # closed: the path goes with the board

@@ -114,3 +114,62 @@ def test_hil_loop_captures_as_the_simulation_does(procs, tmp_path):
         assert counts[f"cmd/{vid}"] > 100
     assert counts["event/capture"] == 1 and counts["event/run_start"] == 1
     assert s["record"]["received"] == s["record"]["written"]
+
+
+def test_the_fakes_follow_the_stations_fault_announcements(swarm_name):
+    """`FaultFollower`: the station's `event/fault` (src "gs") over a real Zenoh session, as
+    the Fault it announces; another source's faults are ignored, malformed ones counted."""
+    import argparse
+    import threading
+
+    from agent.faults import Fault
+    from agent.keys import Keys
+    from agent.messages import Event, encode
+    from agent.transport import make_config, open_session
+    from ground_station.hil.inject import FaultFollower
+    from tests.support import endpoint, wait_for
+
+    ep = endpoint()
+    router = open_session(make_config("router", [], [ep]))
+    got, lock = [], threading.Lock()
+
+    def on_fault(fault, phase):
+        with lock:
+            got.append((fault, phase))
+
+    args = argparse.Namespace(swarm=swarm_name, connect=[ep], listen=[], zenoh_config=None)
+    follower = FaultFollower(args, on_fault)
+    try:
+        pub = router.declare_publisher(Keys(swarm_name).event("fault"))
+        unplug = Fault(index=3, kind="serial_unplug", start=50, end=60, vehicles=(1,),
+                       at_s=1.0, until_s=1.2)
+
+        def event(data, src="gs"):
+            return encode(Event(kind="fault", tick=-1, t=2.0, src=src, data=data))
+
+        def first():  # re-sent until the subscription has reached the router
+            pub.put(event(unplug.event_data("start")))
+            return got
+        wait_for(first, 30, "the first announcement")
+        other = Fault(index=4, kind="freeze", start=0, end=9, bodies=(0,))
+        pub.put(event(other.event_data("start"), src="world"))  # not the station's: ignored
+        pub.put(b"\x93not an event")
+        pub.put(event({"fault": "serial_unplug", "phase": "start"}))  # no index
+        pub.put(event(unplug.event_data("middle")))
+        pub.put(event(unplug.event_data("end")))
+        wait_for(lambda: got[-1][1] == "end", 30, "the end")
+        # a window the mission outlives: run_end ends it
+        freeze = Fault(index=5, kind="freeze", start=0, end=9, bodies=(2,), at_s=9.0,
+                       until_s=99.0)
+        pub.put(event(freeze.event_data("start")))
+        wait_for(lambda: got[-1] == (freeze, "start"), 30, "the freeze")
+        router.put(Keys(swarm_name).event("run_end"),
+                   encode(Event(kind="run_end", tick=-1, t=9.5, src="gs", data={})))
+        wait_for(lambda: got[-1] == (freeze, "end"), 30, "the freeze ended by run_end")
+    finally:
+        follower.close()
+        router.close()
+    assert {(f, p) for f, p in got} == {(unplug, "start"), (unplug, "end"), (freeze, "start"),
+                                        (freeze, "end")}
+    assert [p for _, p in got].count("end") == 2 and not follower.open
+    assert follower.drops.counts["dropped_malformed"] == 3

@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ground_station.natnet import pack
 from ground_station.natnet import parse as natnet
 from ground_station.natnet.parse import (
     CorruptPacket,
@@ -174,3 +175,22 @@ def test_server_info():
     assert old.version == (4, 1) and old.clock_hz == 0
     with pytest.raises(TruncatedPacket):
         natnet.parse(struct.pack("<HH", 1, 100) + body[:100], (3, 0))
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_the_version_is_read_from_a_frame_s_layout(version):
+    """Without a server info the client tells 3.x, 4.0 and 4.1 frames apart by their layout
+    (3.0 and 3.1 frames are the same bytes); a 3.0 frame read as the 4.1 it would have been
+    assumed to be is refused, never misread."""
+    layout = (3, 1) if version[0] == 3 else version
+    assert natnet.detect_version(hand_frame(version)) == layout
+    for k in range(5):  # frames as the fake Motive writes them, a few bodies each
+        f = FrameOfData(frame=k, rigid_bodies=tuple(
+            natnet.RigidBody(i, (0.1 * i, 1.0, -0.2), (0.0, 0.0, 0.0, 1.0), 0.0, 1)
+            for i in range(k)), timestamp=0.01 * k)
+        assert natnet.detect_version(pack.frame_of_data(f, version)) == layout
+    if version[0] == 3:
+        with pytest.raises(NatNetError, match="legacy markers count|count|ends inside"):
+            natnet.parse(hand_frame(version), (4, 1))
+    assert natnet.detect_version(b"\x07\x00\x04\x00" + bytes(4)) is None  # fits no layout
+    assert natnet.is_frame(hand_frame(version)) and not natnet.is_frame(b"\x01\x00")
