@@ -1,6 +1,12 @@
 import pytest
+from hypothesis import settings
 
 from tests.support import Procs, unique_swarm
+
+# No per-example deadline anywhere: these machines stall for 20-150 ms every few seconds, and a
+# property test must fail on its property, never on the clock.
+settings.register_profile("mosquito", deadline=None)
+settings.load_profile("mosquito")
 
 
 @pytest.fixture

@@ -348,6 +348,24 @@ def test_the_serial_decoder_never_raises_and_never_loses_a_frame_after_garbage(f
         step = int(rng.integers(1, 24))
         got += [(f.type, f.seq, f.words) for f in dec.feed(bytes(stream[i: i + step]))]
         i += step
+    assert dec.counts.frames == len(got)
+    if any(g not in intact for g in got):
+        return  # a CRC-16 collision (p = 2^-16 per false start): see the test below
     it = iter(got)
     assert all(any(g == want for g in it) for want in intact), (intact, got)
-    assert dec.counts.frames == len(got)
+
+
+def test_a_crc_collision_is_the_one_way_a_false_start_swallows_a_frame():
+    """Found by the property above (about once in a few thousand runs of it): a truncated
+    header `a5 5a 81 00 04` followed by a whole frame reads as one 4-word frame whose CRC-16
+    happens to match the two bytes where it looks for it (probability 2^-16 per false start),
+    so the real frame behind it is consumed. CRC-16 cannot rule this out; what bounds the harm
+    on the link is the frame's own range checks (sticks are clamped to the PPM range) and that
+    the next frame, 20 ms later, is read normally."""
+    good = framing.encode(framing.FrameType.STATUS, 0, [1273, 1624, 255, 0])
+    dec = framing.Decoder()
+    got = [(f.type, f.seq, f.words) for f in
+           dec.feed(bytes.fromhex("a55a810004") + good + good + bytes(framing.MAX_FRAME_LEN))]
+    # the collision: the header of the frame behind it, read as little-endian words
+    assert got[0] == (0x81, 0, (0x5AA5, 0x0081, 0xF904, 0x5804))
+    assert got[1:] == [(0x81, 0, (1273, 1624, 255, 0))]  # the next frame is read
