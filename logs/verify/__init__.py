@@ -106,6 +106,14 @@ def _attribute(frame: list[dict], agents: list[dict], run: Run, fr: Frames
     return own, n_cmd, n_st
 
 
+def _first_tick(run: Run) -> int:
+    """The earliest tick of any clock, pose cell or command in the log (0 when empty)."""
+    ticks = [min(run.clocks, default=0)] if run.clocks else []
+    ticks += [min((k[2] for k in run.pose_cells), default=0)] if run.pose_cells else []
+    ticks += [cmds[0][2].tick for cmds in run.commands_by_guardian.values() if cmds]
+    return min(ticks, default=0)
+
+
 def verify(log: McapLog, jobs: int = 1) -> dict[str, Any]:
     """The verification report (see the module docstring); report["ok"] is the verdict.
 
@@ -113,14 +121,14 @@ def verify(log: McapLog, jobs: int = 1) -> dict[str, Any]:
     5,000 commands, else 1."""
     run = Run(log)
     run.load(*VERIFIED)  # one pass over the file
-    scenario, seed, mode, warnings = _run_facts(run)
     part = log.metadata.get(PART_METADATA)
-    if part is not None and 0 not in run.clocks:  # a later part of a split recording, alone
+    if part is not None and _first_tick(run) > 0:  # a later part of a split recording, alone
         raise LogError(
             f"{log.path} is part {part.get('index', '?')} of a split recording and starts "
             "mid-run: the memory, parameters and world state it starts from are in the parts "
             f"before it; verify the whole run instead: mosquito verify "
             f"{log.path.with_name(part.get('base', log.path.name))}")
+    scenario, seed, mode, warnings = _run_facts(run)
     fr = frames_of(run, scenario, mode)
     cores = os.cpu_count() or 1
     if jobs <= 0:

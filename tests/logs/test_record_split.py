@@ -154,6 +154,23 @@ def test_a_file_full_of_channels_goes_on_in_the_next_part(tmp_path, swarm, split
     assert [(m.topic, m.log_time, m.data) for m in whole.messages()] == pushed
 
 
+def test_verify_refuses_a_later_part_alone_and_names_the_whole_run(tmp_path, swarm):
+    """A part that starts mid-run lacks the memory, parameters and world state its first tick
+    follows from: verify refuses it (rather than report false mismatches) and says what to
+    verify instead; the first part is not refused."""
+    from logs.verify import verify
+
+    base = tmp_path / "RUN.mcap"
+    _fill(base, swarm, seconds=2.5)
+    parts = existing_parts(base)
+    with pytest.raises(LogError, match=r"starts mid-run.*mosquito verify .*RUN\.mcap"):
+        verify(open_log(parts[1]))
+    try:
+        verify(open_log(parts[0]))
+    except LogError as exc:
+        assert "mid-run" not in str(exc)
+
+
 def test_too_short_parts_are_refused(tmp_path, swarm):
     with pytest.raises(LogError, match="at least 1 s"):
         Recorder(tmp_path / "r.mcap", swarm, split_s=0.5)
@@ -228,8 +245,7 @@ def test_kill_9_of_a_split_recorder_loses_only_the_last_parts_tail(procs, hub, s
 @pytest.mark.slow
 def test_verify_and_analyze_read_a_split_run_whole(procs, tmp_path, swarm):
     """A lockstep run recorded by a separate `mosquito record --split-minutes` on its router:
-    `verify RUN.mcap` re-executes the whole run bit for bit, the first part alone too; a later
-    part alone is refused with the command that verifies the whole run."""
+    `verify RUN.mcap` re-executes the whole run bit for bit, the first part alone too."""
     from agent.config import load_scenario
     from agent.transport import free_tcp_port
     from tests.support import StreamLines
@@ -264,10 +280,6 @@ def test_verify_and_analyze_read_a_split_run_whole(procs, tmp_path, swarm):
     v = procs.start(["agent.cli", "verify", str(first), "--json"])
     out, _ = v.communicate(timeout=180)
     assert json.loads(out)["ok"], "the part that holds tick 0 verifies alone"
-    later = next(p for p in existing_parts(base) if (_first_tick(p) or 0) > 0)
-    v = procs.start(["agent.cli", "verify", str(later), "--json"])
-    _, err = v.communicate(timeout=180)
-    assert v.returncode == 2 and b"starts mid-run" in err and str(base).encode() in err, err
     a = procs.start(["agent.cli", "analyze", str(base), "--json"])
     out, err = a.communicate(timeout=180)
     assert a.returncode == 0, err.decode()[-3000:]
