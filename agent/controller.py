@@ -66,6 +66,12 @@ class Decision:
     own_pose_missing: bool = False
 
 
+def fail_safe(state: MemoryState) -> Decision:
+    """The decision of a guardian whose own pose is not tracked (mocap's valid flag False):
+    zero acceleration, phase FAILSAFE, memory kept. The agent and `mosquito verify` both use it."""
+    return Decision(np.zeros(2), Phase.FAILSAFE, state, 0)
+
+
 def decide(
     gid: int, bodies: Bodies, state: MemoryState, scenario: Scenario, params: LawParams
 ) -> Decision:

@@ -45,13 +45,12 @@ import time
 from collections import Counter
 from typing import TextIO
 
-import numpy as np
 import zenoh
 
 from agent.assembly import TickAssembler, usable_bodies
 from agent.cells import Cell, cell_of, cells_for_disk, neighbourhood
 from agent.config import Scenario
-from agent.controller import Decision, MemoryState, decide
+from agent.controller import MemoryState, decide, fail_safe
 from agent.errors import ConfigError
 from agent.faults import FaultPlan
 from agent.keys import Keys, fetch_parameters
@@ -387,7 +386,7 @@ class AgentNode:
             self.c["untracked_bodies"] += len(untracked)
         if self.gid in untracked:  # mocap lost this vehicle: fail safe (zero acceleration)
             self.c["own_pose_untracked"] += 1
-            d = Decision(np.zeros(2), Phase.FAILSAFE, before, 0)
+            d = fail_safe(before)
         else:
             d = decide(self.gid, bodies, before, self.scenario, self.law)
         cmd = Command(

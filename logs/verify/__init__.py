@@ -8,7 +8,7 @@ and compared as float64 bits; the fields left out, and why, are listed in docs/l
 1. Frames (`check_frames`, every mode): each pose cell and clock against the pose source's
    rules: key, source, tick and time (t = k dt for the world), occupied cells, the live set
    (from the agent_lost / agent_rejoined events), and the fault and run_start events.
-2. Agents (`check_agent`): the guardian's own code path again, tick by tick: the cells it needed
+2. Agents (`check_guardians`): the guardian's own code path again, tick by tick: the cells it needed
    (`inputs`, from its recorded position, subscribed block, sense disk and the drop faults), the
    live parameters in force (the recorded `param` messages through `agent.live`), the (A2)
    memory chain, `agent.controller.decide` (acc, phase, target), and each status it published

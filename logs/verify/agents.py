@@ -11,11 +11,9 @@ import bisect
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from agent.assembly import usable_bodies
 from agent.cells import Cell, cell_of, cells_for_disk, neighbourhood
-from agent.controller import Decision, MemoryState, decide
+from agent.controller import MemoryState, decide, fail_safe
 from agent.errors import ConfigError
 from agent.live import LiveParams
 from agent.messages import Command, Status
@@ -267,7 +265,7 @@ class _Guardian:
             self.untracked += len(untracked)
             if gid in untracked:  # AgentNode.act: its own pose untracked, fail safe
                 self.own_untracked += 1
-                d = Decision(np.zeros(2), Phase.FAILSAFE, before, 0)
+                d = fail_safe(before)
             else:
                 d = decide(gid, merged, before, self.scenario, self.law)
             self.checked += 1
@@ -392,24 +390,14 @@ class _Guardian:
                 "statuses_unverifiable": self.statuses_unverifiable}
 
 
-def check_agent(gid: int, cmds: list[Sample], run: Run, bodies: dict | None, scenario
-                ) -> dict[str, Any]:
-    """Re-run guardian `gid`: every command, then every status (`bodies`: unused, the frames
-    of the run hold them); counts, mismatches and, for each command whose decision differs,
-    what decide gives ((acc, phase, target): the world check may need it)."""
-    g = _Guardian(gid, frames_of(run, scenario), scenario)
-    for key, _, cmd in cmds:
-        g.command(key, cmd)
-    g.statuses(_statuses_by_guardian(run).get(gid, []))
-    return g.result()
-
-
 _STATE: dict[str, Any] = {}
 
 
 def check_guardians(gids: list[int], run: Run, scenario) -> dict[int, dict[str, Any]]:
-    """`check_agent` for several guardians at once: their commands taken in receive order
-    (each guardian's in its own order), so those of one tick share their merged inputs."""
+    """Re-run guardians `gids`: every command, then every status; their commands taken in
+    receive order (each guardian's in its own order), so those of one tick share their merged
+    inputs. Per guardian: counts, mismatches and, for each command whose decision differs,
+    what decide gives ((acc, phase, target): the world check may need it)."""
     fr = frames_of(run, scenario)
     mine = {g: _Guardian(g, fr, scenario) for g in gids}
     for key, _, cmd in run.samples("cmd"):

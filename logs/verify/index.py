@@ -234,11 +234,6 @@ def _frame_times(clocks: list[Sample], poses: list[Sample]) -> dict[int, float]:
     return out
 
 
-def cell_bodies(run: Run) -> dict[tuple[int, int, int], Any]:
-    """The recorded pose cells as `agent.controller.Bodies`, converted once."""
-    return frames_of(run, run.scenario).bodies
-
-
 def _merge(parts: list):
     """`Bodies.merge` of the cells, from their converted arrays (the same values, in order)."""
     if len(parts) == 1:
