@@ -2,15 +2,22 @@
 
 plant -> fake Motive (NatNet 4.1, UDP) -> ground station -> guardian processes -> ground station
 -> ptys -> fake Arduinos -> PPM -> plant, every box a real process. The scenario is the testbed
-(five vehicles, 170 ms actuation delay, Section IV) with an intruder at v_T = 1 m/s on a line
-through guardian 0's start position, passing it at t = 1 s, and collision avoidance reaching
+(five vehicles, 170 ms actuation delay, Section IV) with an intruder at v_T = 0.7 m/s on a line
+through guardian 1's start position, passing it at t = 0.6 s, and collision avoidance reaching
 rho_avoid = 0.6 m (= rho_a) instead of the testbed's 2.0 m: with 2.0 m in a 3 x 3 m volume the
-outcome hinged on 20 ms of latency (guardian 0 captured at 2.0 s with 170-210 ms, guardian 4 at
-3.5 s with 230 ms and more), which made a comparison with the plain simulation a coin toss. With
-0.6 m the plain simulation (`simulator.batch.run_batch`, the world's draws and rules) captures
-with the same guardian at about 2.1-2.2 s for every delay from 170 to 270 ms (checked below), so
-the HIL loop's extra latency (PPM frame and plant step quantisation, a few ms of software, the
-machine's stalls) must not change it.
+outcome hinged on 20 ms of latency, which made a comparison with the plain simulation a coin
+toss.
+
+The premise is checked below, not assumed: the plain simulation (`simulator.batch`, the world's
+draws and rules) must capture with the same guardian at the same time (within a quarter of the
+tolerance) for every actuation delay from 170 to 300 ms and under acceleration noise of
+0.6 m/s^2 per axis, 32 realisations each, from the same initial conditions: the HIL loop's extra
+latency and its jitter (PPM frame and plant step quantisation, a few ms of software, the
+machine's stalls) must then not change it. An earlier scenario (v_T = 1 m/s through guardian 0,
+seed 3) passed a check over constant delays only; under jitter its capturer met the intruder at
+a closest approach of 0.30-0.42 m against rho_p = 0.4 m, and 59 % of the noisy realisations
+captured more than 0.25 s late (the HIL test failed 1 run in 3, capture at 3.1-3.3 s instead of
+2.2 s). This one captures at 1.54 s in every realisation, and in every HIL run tried.
 
 Tolerance: same outcome, same capturer, capture time within 0.5 s of the simulation's; the
 swarm moves (mean speed at least half the simulation's) and stays where the simulation's swarm
@@ -29,12 +36,26 @@ from agent.config import load_scenario, scenario_toml, with_overrides
 from agent.control import law_params
 from agent.controller import Bodies, MemoryState, decide
 from agent.perception import Phase
-from simulator.batch import run_batch
+from simulator.batch import Trials, initial_trials, run_batch, simulate
 from simulator.model import WorldModel
 
-SEED = 3
+SEED = 1
 T_TOL = 0.5
 R_TOL = 0.75
+
+
+def assert_robust_capture(scenario, ref, k=32):
+    """The same capture (guardian, time within T_TOL / 4) from the same initial conditions for
+    every delay from 0.17 to 0.30 s and under 0.6 m/s^2 of acceleration noise (k draws each)."""
+    one = initial_trials(scenario, np.array([SEED]))
+    same = Trials(np.arange(100, 100 + k), *(np.repeat(getattr(one, f), k, axis=0)
+                                             for f in ("pos", "vel", "r0", "v_t")))
+    for delay in (0.17, 0.2, 0.24, 0.28, 0.3):
+        noisy = with_overrides(scenario, {"vehicle.delay_s": delay, "vehicle.accel_noise": 0.6})
+        o = simulate(noisy, same)
+        ok = (o.captured & (o.capturer == ref.capturer[0])
+              & (np.abs(o.t_capture - ref.t_capture[0]) <= T_TOL / 4))
+        assert ok.all(), (delay, o.capturer[~ok], o.t_capture[~ok])
 
 
 def reference_swarm(scenario, seed):
@@ -61,17 +82,14 @@ def reference_swarm(scenario, seed):
 
 def test_hil_loop_captures_as_the_simulation_does(procs, tmp_path):
     scenario = with_overrides(load_scenario("testbed"), {
-        "name": "hil-test", "seed": SEED, "intruder.v_t": 1.0, "intruder.aim": "guardian",
-        "intruder.aim_guardian": 0, "intruder.arrival_s": 1.0, "timing.duration_s": 5.0,
+        "name": "hil-test", "seed": SEED, "intruder.v_t": 0.7, "intruder.aim": "guardian",
+        "intruder.aim_guardian": 1, "intruder.arrival_s": 0.6, "timing.duration_s": 5.0,
         "gains.rho_avoid": 0.6})
     path = tmp_path / "hil-test.toml"
     path.write_text(scenario_toml(scenario))
     ref = run_batch(scenario, np.array([SEED]))
     assert ref.captured[0]  # the premise of this test: a capture that latency does not change
-    for delay in (0.19, 0.21, 0.23, 0.25, 0.27):
-        later = run_batch(with_overrides(scenario, {"vehicle.delay_s": delay}), np.array([SEED]))
-        assert later.captured[0] and later.capturer[0] == ref.capturer[0], delay
-        assert abs(later.t_capture[0] - ref.t_capture[0]) <= T_TOL / 2, delay
+    assert_robust_capture(scenario, ref)
     r_ref, v_ref = reference_swarm(scenario, SEED)
 
     record = tmp_path / "hil.mcap"
@@ -112,7 +130,15 @@ def test_hil_loop_captures_as_the_simulation_does(procs, tmp_path):
     for vid in range(5):
         assert counts[f"gs/natnet/{vid}"] > 200 and counts[f"gs/serial/{vid}"] > 200
         assert counts[f"cmd/{vid}"] > 100
-    assert counts["event/capture"] == 1 and counts["event/run_start"] == 1
+    assert counts["event/run_start"] == 1
+    # one capture event per guardian that captured (the referee latches each), the first one
+    # the capturer's: a second pursuer may also hold the intruder for capture_hold_s
+    from logs.run import Run
+
+    captures = [e for e in Run.open(record).events if e.kind == "capture"]
+    who = [e.data["guardian"] for e in captures]
+    assert len(who) == counts["event/capture"] and len(set(who)) == len(who) >= 1, who
+    assert min(captures, key=lambda e: e.t).data["guardian"] == s["capturer"]
     assert s["record"]["received"] == s["record"]["written"]
 
 
