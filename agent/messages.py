@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import struct
+import sys
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -52,6 +53,8 @@ def _int(topic: str, name: str, x: Any) -> int:
 
 
 def _float(topic: str, name: str, x: Any) -> float:
+    if type(x) is float and math.isfinite(x):  # fast path
+        return x
     if isinstance(x, bool) or not isinstance(x, int | float):
         raise WireError(f"{topic}.{name} must be a number, got {type(x).__name__}")
     x = float(x)
@@ -87,6 +90,9 @@ _any_ints = _ints()
 
 
 def _cells(topic: str, name: str, x: Any) -> tuple[Cell, ...]:
+    if type(x) is list and all(type(c) is list and len(c) == 2 and type(c[0]) is int
+                               and type(c[1]) is int for c in x):
+        return tuple(map(tuple, x))  # fast path
     if not isinstance(x, list | tuple):
         raise WireError(f"{topic}.{name} must be a list of cells")
     return tuple(_pair(topic, name, c) for c in x)
@@ -121,15 +127,24 @@ def _map_of(check: Check) -> Check:
 
 
 def _flags(topic: str, name: str, x: Any) -> tuple[bool, ...]:
+    if type(x) is list and not x:  # fast path: no flags (all valid)
+        return ()
     if not isinstance(x, list | tuple) or not all(isinstance(v, bool) for v in x):
         raise WireError(f"{topic}.{name} must hold booleans")
     return tuple(x)
 
 
+#: float64 values read in place from the payload (no copy) where the machine is little-endian
+_NATIVE_LE = sys.byteorder == "little"
+
+
 def _f8_bytes(topic: str, name: str, x: Any) -> bytes:
     if not isinstance(x, bytes):
         raise WireError(f"{topic}.{name} must be float64 bytes")
-    if len(x) % 16 or not all(map(math.isfinite, struct.unpack(f"<{len(x) // 8}d", x))):
+    if len(x) % 16:
+        raise WireError(f"{topic}.{name} has a non-finite value or a partial (x, y) pair")
+    values = memoryview(x).cast("d") if _NATIVE_LE else struct.unpack(f"<{len(x) // 8}d", x)
+    if not all(map(math.isfinite, values)):
         raise WireError(f"{topic}.{name} has a non-finite value or a partial (x, y) pair")
     return x
 
@@ -153,22 +168,26 @@ class Message:
     TOPIC: ClassVar[str]
     _CHECKS: ClassVar[tuple[tuple[str, Check, bool], ...]]
     _NAMES: ClassVar[frozenset[str]]
+    _REQUIRED: ClassVar[frozenset[str]]
     _DEFAULTS: ClassVar[dict[str, Any]]
 
     @classmethod
     def from_map(cls, d: dict) -> Message:
         """The message of a decoded map (without ``v``); raise WireError."""
         topic = cls.TOPIC
-        if not d.keys() <= cls._NAMES:
+        keys = d.keys()
+        if not keys <= cls._NAMES:
             extra = set(d) - cls._NAMES
             raise WireError(f"{topic}: unknown field(s) {sorted(map(str, extra))}")
-        missing = [n for n, _c, required in cls._CHECKS if required and n not in d]
-        if missing:
+        if not cls._REQUIRED <= keys:
+            missing = [n for n, _c, required in cls._CHECKS if required and n not in d]
             raise WireError(f"{topic}: missing field(s) {missing}")
-        values = {n: check(topic, n, d[n]) for n, check, _r in cls._CHECKS if n in d}
         obj = cls.__new__(cls)  # frozen: fields go in without the field-by-field __init__
-        obj.__dict__.update(cls._DEFAULTS)
-        obj.__dict__.update(values)
+        values = obj.__dict__
+        values.update(cls._DEFAULTS)
+        for n, check, _required in cls._CHECKS:  # every field's own check, in order
+            if n in d:
+                values[n] = check(topic, n, d[n])
         obj._validate()
         return obj
 
@@ -183,6 +202,7 @@ def schema(cls: type) -> type:
                          f.default is MISSING and f.default_factory is MISSING)
                         for f in fields(cls))
     cls._NAMES = frozenset(f.name for f in fields(cls))
+    cls._REQUIRED = frozenset(n for n, _c, required in cls._CHECKS if required)
     # defaults of optional fields a payload may leave out (the sender's stamp is then 0)
     cls._DEFAULTS = {f.name: (0 if f.name == "stamp" else
                               f.default if f.default is not MISSING else f.default_factory())
