@@ -113,9 +113,9 @@ def resolve_scenario(opts: RunOptions) -> Scenario:
 class Launcher:
     """The supervisor of one run (see the module docstring)."""
 
-    def __init__(self, opts: RunOptions, log: TextIO = sys.stderr):
+    def __init__(self, opts: RunOptions, log: TextIO | None = None):
         self.opts = opts
-        self.log = log
+        self.log = sys.stderr if log is None else log  # bound at call time (not import)
         self.scenario = resolve_scenario(opts)  # before anything starts
         self.n = self.scenario.swarm.n
         if opts.record is not None and Path(opts.record).exists():
@@ -414,7 +414,7 @@ class Launcher:
             self._tmp.cleanup()
 
 
-def run(opts: RunOptions, log: TextIO = sys.stderr) -> dict[str, Any]:
+def run(opts: RunOptions, log: TextIO | None = None) -> dict[str, Any]:
     """Run one swarm; the summary dict (``interrupted: true`` and ``signal`` after Ctrl-C or
     SIGTERM during the run).
 
@@ -433,7 +433,7 @@ def run(opts: RunOptions, log: TextIO = sys.stderr) -> dict[str, Any]:
                     (kept / p.name).write_bytes(p.read_bytes())
                 except OSError:
                     pass
-            print(f"mosquito run: child logs kept in {kept}", file=log)
+            print(f"mosquito run: child logs kept in {kept}", file=launcher.log)
         raise
     finally:
         launcher.close()

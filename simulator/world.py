@@ -56,10 +56,11 @@ class World:
     """One simulated swarm's world on one Zenoh session."""
 
     def __init__(self, session: zenoh.Session, keys: Keys, scenario: Scenario, seed: int,
-                 *, realtime: bool = False, log: TextIO = sys.stderr,
+                 *, realtime: bool = False, log: TextIO | None = None,
                  faults: FaultPlan | None = None):
         self.session, self.keys, self.scenario = session, keys, scenario
-        self.seed, self.realtime, self.log = int(seed), realtime, log
+        self.seed, self.realtime = int(seed), realtime
+        self.log = sys.stderr if log is None else log  # bound at call time (not import)
         self.model = WorldModel(scenario, seed)
         self.n = scenario.swarm.n
         self.timeout = scenario.timing.agent_timeout_s
