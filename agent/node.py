@@ -19,12 +19,17 @@ simulation, a mocap frame on hardware; the same code path):
 5. It re-declares its subscriptions around its new cell (`resubscribes`).
 
 Threads: the pose and clock callbacks (indirect=False, on Zenoh's thread) decode each sample and
-file it into the tick assembly under a lock, and wake the processing thread (the main thread)
-once per complete tick through a queue; parameter and `run_end` samples go on that queue raw.
-The main thread decides, publishes and re-subscribes. A readiness liveliness token
-`alive/agent/<id>` is declared after the subscribers. Status goes out every
-`timing.status_every` ticks, on every phase change and at exit (SIGINT, SIGTERM, the world's
-`run_end` event).
+file it into the tick assembly under a lock. The callback that completes a tick acts on it there
+and then (steps 4 and 1's counting), when the tick needs nothing that blocks: its own pose and
+every cell its sense disk needs have arrived, no re-subscription is pending, no parameter or
+`run_end` sample waits on the queue, no fault plan is loaded. Otherwise, and for everything that
+blocks (fetches, re-declaring subscriptions, injected stalls), it wakes the processing thread
+(the main thread) through a queue; parameter and `run_end` samples go on that queue raw. Either
+way exactly one thread acts on a tick, under the lock, and the decision is the same function of
+the same inputs (docs/runtime.md, "The hot path": acting on Zenoh's thread saves the hand-off of
+every tick to another thread). A readiness liveliness token `alive/agent/<id>` is declared after
+the subscribers. Status goes out every `timing.status_every` ticks, on every phase change and at
+exit (SIGINT, SIGTERM, the world's `run_end` event).
 
 Faults (`--faults FILE`, `agent.faults`): the agent applies its own part of the schedule, keyed
 on ticks: pose samples dropped (the tick completes without them and they are never fetched:
@@ -43,8 +48,9 @@ import sys
 import threading
 import time
 from collections import Counter
-from typing import TextIO
+from typing import NamedTuple, TextIO
 
+import numpy as np
 import zenoh
 
 from agent.assembly import TickAssembler, usable_bodies
@@ -58,7 +64,7 @@ from agent.live import LiveParams
 from agent.messages import Clock, Command, DropCounter, PoseCell, Status, encode
 from agent.perception import Phase
 
-READY, PARAM, END, STOP = range(4)
+READY, PARAM, END, STOP, RESUBSCRIBE = range(5)
 
 #: every counter a status carries (always present), besides dropped_<reason|topic>, param_seq
 #: (the last live parameter applied) and param_refused_seq (the last one refused)
@@ -81,27 +87,52 @@ COUNTERS = (
 BLOCK = zenoh.CongestionControl.BLOCK
 
 
+class _Plan(NamedTuple):
+    """What one tick needs (`AgentNode._plan`)."""
+
+    cells: dict[Cell, PoseCell]
+    """the tick's cells at hand (fetched ones are added to it)"""
+    own: PoseCell | None
+    """the cell holding the guardian's own pose, None if not among them"""
+    pos: np.ndarray | None
+    """its own position [m]"""
+    needed: frozenset[Cell]
+    """occupied cells its sense disk reaches, less dropped ones, plus its own"""
+    missing: frozenset[Cell]
+    """needed cells not at hand"""
+
+
 class AgentNode:
     """One guardian on one Zenoh session."""
 
     def __init__(self, session: zenoh.Session, keys: Keys, gid: int, scenario: Scenario,
                  *, fetch_timeout_s: float = 2.0, late_after_s: float = 0.3,
-                 log: TextIO = sys.stderr, faults: FaultPlan | None = None):
+                 log: TextIO | None = None, faults: FaultPlan | None = None):
         self.session, self.keys, self.gid, self.scenario = session, keys, int(gid), scenario
         self.fetch_timeout_s = fetch_timeout_s
         self.late_after_s = late_after_s
-        self.log = log
+        self.log = sys.stderr if log is None else log  # bound at call time (not import)
         self.cell_size = scenario.cell_size
         self.sense_range = scenario.sense_range
         self.q: queue.SimpleQueue = queue.SimpleQueue()
-        self.lock = threading.Lock()
-        """guards what the Zenoh callbacks touch: asm, drops, rx, subscribed, _accepting"""
+        self.lock = threading.RLock()
+        """guards what the Zenoh callbacks touch (asm, drops, rx, subscribed, _accepting) and
+        acting on a tick (memory, counters, live parameters); reentrant: a tick acted on in a
+        callback publishes its status, which reads the counters"""
         self.drops = DropCounter()
         self.rx: Counter[str] = Counter()
         """counters kept by the Zenoh callbacks (under the lock)"""
         self.c: Counter[str] = Counter()
         """counters kept by the processing thread"""
         self._woken = False
+        """a READY is queued for the main thread (or it is acting): no tick is acted on inline"""
+        self._resubscribing = False
+        """a RESUBSCRIBE is queued: ticks wait for the main thread until it is done"""
+        self._closed = False
+        """the processing loop has ended: no more ticks are acted on"""
+        self._queued = 0
+        """parameter and run_end samples queued, not yet handled: a tick completed meanwhile
+        waits its turn on the queue (items are handled in arrival order, as ever)"""
         self.asm = TickAssembler()
         self.memory = MemoryState()
         self.live = LiveParams.of(scenario)
@@ -126,8 +157,10 @@ class AgentNode:
 
     # ---- Zenoh thread: decode and assemble under the lock, wake the main thread once a tick --
     def _on_pose(self, sample: zenoh.Sample) -> None:
-        cell = self.keys.pose_cell(str(sample.key_expr))
-        payload = sample.payload.to_bytes()
+        self.pose_in(self.keys.pose_cell(str(sample.key_expr)), sample.payload.to_bytes())
+
+    def pose_in(self, cell: Cell, payload: bytes) -> None:
+        """A pose sample of `cell` (from its subscription): decode, file, maybe act."""
         with self.lock:
             self.rx["received"] += 1
             if cell not in self._accepting:
@@ -179,7 +212,10 @@ class AgentNode:
         timer.start()
 
     def _on_clock(self, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
+        self.clock_in(sample.payload.to_bytes())
+
+    def clock_in(self, payload: bytes) -> None:
+        """A clock sample: decode, file, maybe act."""
         with self.lock:
             clock = self.drops.decode_or_count("clock", payload)
             if clock is None:
@@ -204,14 +240,30 @@ class AgentNode:
             self._signal_if_ready()
 
     def _signal_if_ready(self) -> None:
-        """(lock held) Wake the processing thread if a tick is complete and it is not woken."""
-        if self.subscribed and not self._woken and self.asm.ready(self.subscribed) is not None:
-            self._woken = True
-            self.q.put((READY, b""))
+        """(lock held) Act on a complete tick now if nothing about it blocks; otherwise wake the
+        processing thread (once)."""
+        if not self.subscribed or self._woken or self._closed:
+            return
+        clock = self.asm.ready(self.subscribed)
+        if clock is None:
+            return
+        if not self.faults and not self._resubscribing and not self._queued:
+            plan = self._plan(clock, self.asm.frames.get(clock.tick, {}))
+            if plan.own is not None and not plan.missing:
+                self._take(clock)
+                cell = self._finish(clock, plan)
+                if cell is not None:  # declaring subscribers is for the processing thread
+                    self._resubscribing = True
+                    self.q.put((RESUBSCRIBE, cell))
+                return
+        self._woken = True
+        self.q.put((READY, b""))
 
     def _on(self, kind: int):
         def cb(sample: zenoh.Sample) -> None:
-            self.q.put((kind, sample.payload.to_bytes()))
+            with self.lock:
+                self._queued += 1
+                self.q.put((kind, sample.payload.to_bytes()))
         return zenoh.handlers.Callback(cb, indirect=False)
 
     def stop(self, *_args) -> None:
@@ -276,14 +328,12 @@ class AgentNode:
         """One queued item; False when the loop must end."""
         kind, payload = item
         if kind == READY:
-            with self.lock:
-                self._woken = False
+            with self.lock:  # _woken stays True while this thread acts: no tick is acted on inline
                 clock = self.asm.ready(self.subscribed)
                 if clock is None:
+                    self._woken = False
                     return True
-                skipped = self.asm.skipped
-                cells = dict(self.asm.take(clock.tick))
-                self.c["ticks_skipped"] += self.asm.skipped - skipped
+                cells = self._take(clock)
                 dropped = self._fault_dropped.pop(clock.tick, set())
                 for k in [k for k in self._fault_dropped if k < clock.tick]:
                     del self._fault_dropped[k]
@@ -295,11 +345,21 @@ class AgentNode:
                 cells.pop(c, None)
             self.act(clock, cells, frozenset(dropped))
             with self.lock:
+                self._woken = False
+                self._signal_if_ready()
+        elif kind == RESUBSCRIBE:
+            self.resubscribe(payload)
+            with self.lock:
+                self._resubscribing = False
                 self._signal_if_ready()
         elif kind == PARAM:
-            self._apply_param(payload)
+            with self.lock:  # never between a tick's decision and its command
+                self._apply_param(payload)
+                self._queued -= 1
+                self._signal_if_ready()
         elif kind == END:
             with self.lock:
+                self._queued -= 1
                 ev = self.drops.decode_or_count("event", payload)
             if ev is not None:
                 self.end_reason = "run_end"
@@ -310,8 +370,8 @@ class AgentNode:
         return True
 
     def _apply_param(self, payload: bytes) -> None:
-        with self.lock:
-            p = self.drops.decode_or_count("param", payload)
+        """(lock held) A live parameter sample: apply it or refuse it."""
+        p = self.drops.decode_or_count("param", payload)
         if p is None:
             return
         try:
@@ -350,36 +410,58 @@ class AgentNode:
             self.c["cells_fetched"] += len(out)
         return out
 
+    def _take(self, clock: Clock) -> dict[Cell, PoseCell]:
+        """(lock held) The cells of tick `clock.tick`, out of the assembly (older ticks skipped)."""
+        skipped = self.asm.skipped
+        cells = dict(self.asm.take(clock.tick))
+        self.c["ticks_skipped"] += self.asm.skipped - skipped
+        return cells
+
+    def _plan(self, clock: Clock, cells: dict[Cell, PoseCell],
+              dropped: frozenset[Cell] = frozenset()) -> _Plan:
+        """Which cells tick `clock.tick` needs and which of them are missing (no fetch)."""
+        own = next((pc for pc in cells.values() if self.gid in pc.ids), None)
+        if own is None:
+            return _Plan(cells, None, None, frozenset(), frozenset())
+        pos = own.positions[own.ids.index(self.gid)]
+        needed = set(cells_for_disk(pos, self.sense_range, self.cell_size))
+        needed = ((needed & set(clock.cells)) - dropped) | {own.cell}
+        return _Plan(cells, own, pos, frozenset(needed), frozenset(needed - cells.keys()))
+
     def act(self, clock: Clock, cells: dict[Cell, PoseCell],
             dropped: frozenset[Cell] = frozenset()) -> None:
         """Decide and publish tick `clock.tick` from its assembled (and fetched) cells; cells
-        a fault `dropped` are neither used nor fetched (only the own cell is looked for)."""
+        a fault `dropped` are neither used nor fetched (only the own cell is looked for).
+        (processing thread: it may fetch, stall and re-subscribe)"""
         while self._stalls and clock.tick >= self._stalls[0][0]:
             _, seconds = self._stalls.pop(0)
             print(f"agent {self.gid}: fault: stalled {seconds:g} s at tick {clock.tick}",
                   file=self.log, flush=True)
             time.sleep(seconds)  # the injected fault itself
-        occupied = set(clock.cells)
-        own = next((pc for pc in cells.values() if self.gid in pc.ids), None)
-        if own is None:  # jumped beyond the subscribed block: find itself
+        plan = self._plan(clock, cells, dropped)
+        if plan.own is None:  # jumped beyond the subscribed block: find itself
             for pc in self.fetch(clock.tick, body=self.gid):
                 cells[pc.cell] = pc
-                own = pc
-        if own is None:
+            plan = self._plan(clock, cells, dropped)
+        if plan.own is None:
             self.c["own_pose_missing"] += 1
-            needed: set[Cell] = set()
-            pos = None
-        else:
-            pos = own.positions[own.ids.index(self.gid)]
-            needed = set(cells_for_disk(pos, self.sense_range, self.cell_size))
-            needed = ((needed & occupied) - dropped) | {own.cell}
-            missing = needed - set(cells)
-            if missing:
-                for pc in self.fetch(clock.tick, sorted(missing)):
-                    cells[pc.cell] = pc
-                if needed - set(cells):
-                    self.c["fetch_failed"] += 1
-        used = [cells[c] for c in sorted(needed) if c in cells]
+        elif plan.missing:
+            for pc in self.fetch(clock.tick, sorted(plan.missing)):
+                cells[pc.cell] = pc
+            if plan.needed - cells.keys():
+                self.c["fetch_failed"] += 1
+        with self.lock:
+            cell = self._finish(clock, plan)
+        if cell is not None:
+            self.resubscribe(cell)
+
+    def _finish(self, clock: Clock, plan: _Plan) -> Cell | None:
+        """(lock held) Decide tick `clock.tick` from the planned cells and publish the command;
+        return the cell to re-subscribe around if the guardian left its cell. Called by the
+        processing thread (`act`), or by the callback that completed the tick
+        (`_signal_if_ready`, which then queues the re-subscription for the processing thread)."""
+        cells = plan.cells
+        used = [cells[c] for c in sorted(plan.needed) if c in cells]
         before = self.memory
         bodies, untracked = usable_bodies(used)
         if untracked:
@@ -402,10 +484,12 @@ class AgentNode:
         self.memory, self.tick = d.state, clock.tick
         changed = d.phase != self.phase
         self.phase = d.phase
-        if pos is not None:
-            self.resubscribe(cell_of(pos, self.cell_size))
         if changed or clock.tick % self.scenario.timing.status_every == 0:
             self.publish_status()
+        if plan.pos is None:
+            return None
+        cell = cell_of(plan.pos, self.cell_size)
+        return None if cell == self._cell else cell
 
     def counters(self) -> dict[str, int]:
         out = dict.fromkeys(COUNTERS, 0)
@@ -488,7 +572,9 @@ class AgentNode:
                 if not self._router_up:  # ticks again: say so once
                     self._watch_router()
         finally:
-            self.publish_status()
+            with self.lock:
+                self._closed = True
+                self.publish_status()
             token.undeclare()
         return self.counters()
 
