@@ -251,10 +251,12 @@ class AgentNode:
             plan = self._plan(clock, self.asm.frames.get(clock.tick, {}))
             if plan.own is not None and not plan.missing:
                 self._take(clock)
-                cell = self._finish(clock, plan)
-                if cell is not None:  # declaring subscribers is for the processing thread
-                    self._resubscribing = True
-                    self.q.put((RESUBSCRIBE, cell))
+                cell, status_due = self._finish(clock, plan)
+                if cell is not None:  # declaring subscribers is for the processing thread,
+                    self._resubscribing = True  # and the status tells the new block
+                    self.q.put((RESUBSCRIBE, (cell, status_due)))
+                elif status_due:
+                    self.publish_status()
                 return
         self._woken = True
         self.q.put((READY, b""))
@@ -348,7 +350,10 @@ class AgentNode:
                 self._woken = False
                 self._signal_if_ready()
         elif kind == RESUBSCRIBE:
-            self.resubscribe(payload)
+            cell, status_due = payload
+            self.resubscribe(cell)
+            if status_due:
+                self.publish_status()
             with self.lock:
                 self._resubscribing = False
                 self._signal_if_ready()
@@ -451,15 +456,19 @@ class AgentNode:
             if plan.needed - cells.keys():
                 self.c["fetch_failed"] += 1
         with self.lock:
-            cell = self._finish(clock, plan)
+            cell, status_due = self._finish(clock, plan)
         if cell is not None:
             self.resubscribe(cell)
+        if status_due:
+            self.publish_status()
 
-    def _finish(self, clock: Clock, plan: _Plan) -> Cell | None:
+    def _finish(self, clock: Clock, plan: _Plan) -> tuple[Cell | None, bool]:
         """(lock held) Decide tick `clock.tick` from the planned cells and publish the command;
-        return the cell to re-subscribe around if the guardian left its cell. Called by the
-        processing thread (`act`), or by the callback that completed the tick
-        (`_signal_if_ready`, which then queues the re-subscription for the processing thread)."""
+        return the cell to re-subscribe around if the guardian left its cell (else None) and
+        whether a status is due. The caller re-subscribes, then publishes the status (so that
+        it shows the new block, as `mosquito verify` re-derives it): the processing thread
+        (`act`) itself, the callback that completed the tick (`_signal_if_ready`) through the
+        processing thread when there is a re-subscription, else at once."""
         cells = plan.cells
         used = [cells[c] for c in sorted(plan.needed) if c in cells]
         before = self.memory
@@ -484,12 +493,9 @@ class AgentNode:
         self.memory, self.tick = d.state, clock.tick
         changed = d.phase != self.phase
         self.phase = d.phase
-        if changed or clock.tick % self.scenario.timing.status_every == 0:
-            self.publish_status()
-        if plan.pos is None:
-            return None
-        cell = cell_of(plan.pos, self.cell_size)
-        return None if cell == self._cell else cell
+        status_due = changed or clock.tick % self.scenario.timing.status_every == 0
+        cell = None if plan.pos is None else cell_of(plan.pos, self.cell_size)
+        return (None if cell == self._cell else cell), status_due
 
     def counters(self) -> dict[str, int]:
         out = dict.fromkeys(COUNTERS, 0)

@@ -154,3 +154,34 @@ def test_a_log_from_other_code_is_flagged_but_verified(tmp_path, swarm, cli):
     assert r.returncode == 0, r.stderr
     assert "mosquito-swarm 0.0.1" in r.stderr and "git revision 0123456789ab" in r.stderr
     assert "OK: bit for bit" in r.stdout
+
+
+@pytest.mark.slow
+def test_statuses_sent_as_guardians_change_cells_verify(tmp_path, cli):
+    """A status goes out after the re-subscription of its tick (it shows the new block), also
+    when the tick was acted on in the Zenoh callback: with a status every tick, every
+    re-subscription of the run meets one, and verify re-derives each."""
+    from tests.logs.conftest import CAPTURE_SCENARIO
+    from tests.support import Procs, unique_swarm
+
+    scenario = tmp_path / "every-tick.toml"
+    scenario.write_text(CAPTURE_SCENARIO + "status_every = 1\n")
+    path = tmp_path / "run.mcap"
+    procs = Procs()
+    try:
+        p = procs.start(["agent.cli", "run", "--scenario", str(scenario), "--seed", "3",
+                         "--record", str(path), "--swarm", unique_swarm("st1")])
+        _out, err = p.communicate(timeout=180)
+    finally:
+        procs.close()
+    assert p.returncode == 0, err.decode()[-3000:]
+    last: dict[int, dict] = {}
+    for m in open_log(path).wire_messages():
+        if m[0] == "status":
+            d = msgpack.unpackb(m[2].data, raw=False, strict_map_key=False)
+            last[d["id"]] = d
+    assert sum(d["counters"]["resubscribes"] for d in last.values()) > 0  # the case is met
+    r = cli("verify", str(path), "--json")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    report = json.loads(r.stdout)
+    assert report["statuses_checked"] >= 4 * 200 and report["mismatches"] == []
