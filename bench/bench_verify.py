@@ -7,7 +7,9 @@ Records the run with the real runtime (`mosquito run --scenario fig5 --agents 12
 - decode: decoding and indexing the pose cells, clocks, commands and events (`logs.run.Run`);
 - agents: `agent.controller.decide` again for every command (36,000 at 50 Hz x 12 x 60 s);
 - world: `simulator.model.WorldModel` stepped through the 3,000 ticks, every pose cell compared;
-- verify: the whole `mosquito verify`, with 1 worker and with 2 (forked) workers.
+- verify: the whole `mosquito verify`, with 1 worker and with 2 (forked) workers; with
+  workers the world is re-integrated in this process while they re-run the agents, so on
+  free cores it takes about decode + (agents + world) / 2.
 
 Figures: wall seconds, the speed-up over real time (60 s / wall), microseconds per re-executed
 command. Goal: >= 50x faster than real time.

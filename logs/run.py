@@ -11,6 +11,8 @@ not decode are counted in `drops`, never raised.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -24,6 +26,21 @@ from agent.errors import ConfigError
 from agent.messages import Clock, DropCounter, Event, Param, PoseCell, Status
 from agent.perception import Kind
 from logs.reader import McapLog, open_log
+
+
+@contextlib.contextmanager
+def collector_paused() -> Iterator[None]:
+    """No cyclic garbage collection inside: decoding a run creates ~10^6 objects that all
+    live on (no garbage, no cycles), and each full collection on the way would walk all those
+    made so far (~40% of the decoding time of a 60 s run); a forked worker that collects
+    writes to every object it walks, copying the parent's memory. Restored on the way out."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 class Sample(NamedTuple):
@@ -169,10 +186,11 @@ class Run:
             return
         out: dict[str, list[Sample]] = {t: [] for t in todo}
         decode = self.drops.decode_or_count
-        for topic, _args, m in self.log.wire_messages(todo):
-            msg = decode(topic, m.data)
-            if msg is not None:
-                out[topic].append(Sample(m.topic, m.log_time, msg))
+        with collector_paused():
+            for topic, _args, m in self.log.wire_messages(todo):
+                msg = decode(topic, m.data)
+                if msg is not None:
+                    out[topic].append(Sample(m.topic, m.log_time, msg))
         self._samples.update(out)
 
     def samples(self, topic: str) -> list[Sample]:

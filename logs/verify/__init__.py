@@ -41,8 +41,8 @@ from logs.console import emit, warn
 from logs.metadata import version_warnings
 from logs.reader import McapLog, open_log
 from logs.recorder import PART_METADATA
-from logs.run import Run
-from logs.verify.agents import _check_agents, _cmd_tick, check_guardians
+from logs.run import Run, collector_paused
+from logs.verify.agents import AgentChecks, _cmd_tick, check_guardians
 from logs.verify.frames import check_frames
 from logs.verify.index import Frames, _last_int, commands_by_key, frames_of
 from logs.verify.report import format_report
@@ -114,11 +114,44 @@ def _first_tick(run: Run) -> int:
     return min(ticks, default=0)
 
 
+def _checks(run: Run, scenario, seed: int | None, mode: str | None, jobs: int
+            ) -> tuple[dict, list[dict], dict | None]:
+    """Parts 1 to 3: the frames, the agents and (lockstep, with a seed) the world.
+
+    With workers, the frames and the world are checked here while the workers run the agents;
+    the world first as if every command re-executed (the world check needs to know those that
+    did not, `recomputed`), and again once the agents say some did not. Whatever raises, it is
+    the error the parts would raise one after the other (frames, agents, world)."""
+    lockstep = mode == "lockstep" and seed is not None
+    with AgentChecks(run, scenario, jobs) as pending:
+        frames = check_frames(run, scenario, seed, mode)
+        guess, failed = None, None
+        if pending.parallel and lockstep:
+            try:
+                guess = check_world(run, scenario, int(seed), {})
+            except Exception as exc:  # raised below, after the agents' error if any
+                failed = exc
+        agents = pending.results()
+    recomputed = {k: v for a in agents for k, v in a["recomputed"].items()}
+    if not lockstep:
+        return frames, agents, None
+    if pending.parallel and not recomputed:
+        if failed is not None:
+            raise failed
+        return frames, agents, guess
+    return frames, agents, check_world(run, scenario, int(seed), recomputed)
+
+
 def verify(log: McapLog, jobs: int = 1) -> dict[str, Any]:
     """The verification report (see the module docstring); report["ok"] is the verdict.
 
     jobs: worker processes for the agents; 0 = one per core (up to 4) for a log of more than
     5,000 commands, else 1."""
+    with collector_paused():  # the decoded run is ~10^6 objects and verify makes no cycles
+        return _verify(log, jobs)
+
+
+def _verify(log: McapLog, jobs: int) -> dict[str, Any]:
     run = Run(log)
     run.load(*VERIFIED)  # one pass over the file
     part = log.metadata.get(PART_METADATA)
@@ -134,10 +167,8 @@ def verify(log: McapLog, jobs: int = 1) -> dict[str, Any]:
     if jobs <= 0:
         jobs = min(4, cores) if len(run.samples("cmd")) > 5000 else 1
     jobs = max(1, min(jobs, cores))
-    frames = check_frames(run, scenario, seed, mode)
-    agents = _check_agents(run, scenario, jobs)
+    frames, agents, world = _checks(run, scenario, seed, mode, jobs)
     agent_mismatches = [m for a in agents for m in a["mismatches"]]
-    recomputed = {k: v for a in agents for k, v in a["recomputed"].items()}
     report: dict[str, Any] = {
         "path": str(log.path),
         "mode": mode,
@@ -159,8 +190,7 @@ def verify(log: McapLog, jobs: int = 1) -> dict[str, Any]:
         "warnings": list(warnings),
     }
     world_mismatches: list[dict] = []
-    if mode == "lockstep" and seed is not None:
-        world = check_world(run, scenario, int(seed), recomputed)
+    if world is not None:
         world_mismatches = world["mismatches"]
         report["poses_reintegrated"] = world["checked"]
         if world["stopped_at"] is not None:

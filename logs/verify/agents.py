@@ -2,7 +2,8 @@
 
 `_Guardian` follows the agent's own code path tick by tick: the cells it needed, the live
 parameters in force, the (A2) memory chain, `agent.controller.decide`, and each status it
-published. `check_guardians` runs several at once (`_check_agents`: in forked workers).
+published. `check_guardians` runs several at once; `AgentChecks` runs them all, in forked
+workers while the caller goes on with the frames and the world.
 """
 
 from __future__ import annotations
@@ -415,19 +416,41 @@ def _agent_job(gids: list[int]) -> dict[int, dict]:
     return check_guardians(gids, _STATE["run"], _STATE["scenario"])
 
 
-def _check_agents(run: Run, scenario, jobs: int) -> list[dict]:
-    gids = sorted(set(commands_by_key(run)) | set(_statuses_by_guardian(run)))
-    _ = frames_of(run, scenario).bodies  # built once, before any fork
-    if jobs <= 1 or len(gids) < 2:
-        by_gid = check_guardians(gids, run, scenario)
-        return [by_gid[g] for g in gids]
-    import multiprocessing as mp
+class AgentChecks:
+    """`check_guardians` for every guardian of a run, started by the constructor and collected
+    by `results()`: with jobs > 1 in that many forked workers, so the caller checks the frames
+    and the world meanwhile; with one job, in this process, when `results()` is called. Use it
+    as a context manager: leaving it stops the workers."""
 
-    _STATE.update(run=run, scenario=scenario)  # inherited by the forked workers
-    try:
-        with mp.get_context("fork").Pool(jobs) as pool:
-            parts = pool.map(_agent_job, [gids[i::jobs] for i in range(jobs)])
-    finally:
-        _STATE.clear()
-    by_gid = {g: r for part in parts for g, r in part.items()}
-    return [by_gid[g] for g in gids]
+    def __init__(self, run: Run, scenario, jobs: int) -> None:
+        self.run, self.scenario = run, scenario
+        self.gids = sorted(set(commands_by_key(run)) | set(_statuses_by_guardian(run)))
+        self.parallel = jobs > 1 and len(self.gids) >= 2
+        self._pool = self._pending = None
+        if self.parallel:
+            import multiprocessing as mp
+
+            _STATE.update(run=run, scenario=scenario)  # inherited by the forked workers
+            try:
+                self._pool = mp.get_context("fork").Pool(jobs)
+            finally:
+                _STATE.clear()
+            self._pending = self._pool.map_async(
+                _agent_job, [self.gids[i::jobs] for i in range(jobs)])
+
+    def results(self) -> list[dict]:
+        """Each guardian's `check_guardians` result, in the order of `gids`."""
+        if self._pending is None:
+            _ = frames_of(self.run, self.scenario).bodies
+            by_gid = check_guardians(self.gids, self.run, self.scenario)
+        else:
+            by_gid = {g: r for part in self._pending.get() for g, r in part.items()}
+        return [by_gid[g] for g in self.gids]
+
+    def __enter__(self) -> AgentChecks:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
