@@ -8,6 +8,9 @@ Measured in the same run:
 - engine: `simulator.batch.simulate` on 1000 trials of the same Fig. 5 cell (N = 12,
   alpha = 0.5, Gamma = 0.9, R_min = 0.3 m, v_max = 1.2 m/s, the sweep's arrival window and
   hold); the outcomes of the reference's seeds are checked to be identical;
+- fine step: 1000 trials of the cell R_min = 1.0 m, v_max = 2.0 m/s at dt = 2 ms (10 000
+  ticks), against the same cell run by another checkout of the engine (`--baseline-root`, a
+  subprocess; e.g. a git worktree of the previous commit) or, without one, the reference loop;
 - map: the whole Fig. 5 map, 20 x 20 orbits x 1000 trials (the infeasible orbits of the grey
   region are skipped), on every core, as `mosquito sweep fig5 --gamma 0.9` runs it. Goal:
   under 60 s on this 2-core machine (for the whole 20 x 20 x 1000 map).
@@ -17,6 +20,7 @@ ratio, CPU seconds (process time of this process and its workers), and the map's
 against the goal. Other processes on the machine slow every figure alike; the ratios hold.
 
     .venv/bin/python bench/bench_batch.py [--reference 8] [--grid 20] [--trials 1000] [--gamma 0.9]
+        [--fine 1000] [--baseline-root /path/to/old/checkout]
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from __future__ import annotations
 import argparse
 import os
 import resource
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -40,6 +45,30 @@ def cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def fine_cell(root: str, gamma: float, trials: int) -> tuple[float, float]:
+    """Trials/s (process CPU) of the engine under `root` on the dt = 2 ms cell, and a digest of
+    its outcomes (the first 15 hex digits of a SHA-256, as a float, to compare two engines)."""
+    import hashlib
+
+    sys.path.insert(0, root)
+    import numpy as np
+
+    from agent.config import load_scenario, with_overrides
+    from simulator import batch, reproduce
+
+    base = load_scenario("fig5", {"intruder.gamma": gamma})
+    sc = with_overrides(base, reproduce.orbit_cell(base, 1.0, 2.0, reproduce.FIG_HOLD_S))
+    sc = with_overrides(sc, {"timing.dt": 0.002})
+    tr = batch.initial_trials(sc, batch.trial_seeds(0, trials))
+    t0 = time.process_time()
+    o = batch.simulate(sc, tr)
+    rate = trials / (time.process_time() - t0)
+    h = hashlib.sha256()
+    for f in ("captured", "t_capture", "capturer", "t_encounter", "t_end"):
+        h.update(np.ascontiguousarray(getattr(o, f)).tobytes())
+    return rate, float(int(h.hexdigest()[:15], 16))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reference", type=int, default=8, help="trials of the plain loop")
@@ -48,6 +77,9 @@ def main() -> int:
     ap.add_argument("--trials", type=int, default=1000, help="trials per orbit of the map")
     ap.add_argument("--gamma", type=float, default=0.9)
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--fine", type=int, default=1000, help="trials of the dt = 2 ms cell")
+    ap.add_argument("--baseline-root", default=None,
+                    help="a checkout whose engine runs the dt = 2 ms cell as the baseline")
     a = ap.parse_args()
 
     import numpy as np
@@ -82,6 +114,18 @@ def main() -> int:
           f"guardian-steps/s; outcomes of the shared seeds identical: {same}")
     print(f"P_capture of the cell: {eng.k / eng.n:.3f} ({eng.k}/{eng.n})")
 
+    fine_rate, fine_digest = fine_cell(str(ROOT), a.gamma, a.fine)
+    if a.baseline_root:
+        fine_base, base_digest = (float(x) for x in subprocess.run(
+            [sys.executable, __file__, "--fine-only", a.baseline_root, str(a.gamma),
+             str(a.fine)], capture_output=True, text=True, check=True).stdout.split())
+        fine_ref = f"engine at {a.baseline_root}"
+    else:
+        fine_base, base_digest, fine_ref = a.reference / t_ref, fine_digest, "reference loop"
+    print(f"\ndt = 2 ms cell (R_min 1.0, v_max 2.0), {a.fine} trials: {fine_rate:.0f} trials/s "
+          f"(CPU), baseline ({fine_ref}) {fine_base:.0f}; outcomes identical: "
+          f"{fine_digest == base_digest}")
+
     c0, t0 = cpu_s(), time.perf_counter()
     r = reproduce.fig5(a.gamma, grid=a.grid, trials=a.trials, workers=a.workers)
     wall, cpu = time.perf_counter() - t0, cpu_s() - c0
@@ -109,9 +153,14 @@ def main() -> int:
             met=wall < 60 if whole else None),
         Row("Fig. 5 map vs reference", total / wall, "trials/s", a.reference / t_ref),
         Row("Fig. 5 map, CPU / cores", cpu / cores, "s"),
+        Row(f"dt = 2 ms cell vs {fine_ref}", fine_rate, "trials/s", fine_base, goal=">= 2100",
+            met=fine_rate >= 2100),
     ])
     return 0 if same else 1
 
 
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["--fine-only"]:  # the baseline engine's run, in its own process
+        print(*fine_cell(sys.argv[2], float(sys.argv[3]), int(sys.argv[4])))
+        sys.exit(0)
     sys.exit(main())

@@ -55,6 +55,10 @@ from simulator.outcome import CaptureTracker
 
 #: ticks between two checks of whether the live trials are decided
 CHECK_EVERY = 5
+#: guardians per block of the integration (`_advance`): small enough for the cache, large
+#: enough to amortize numpy's per-call overhead (measured: 6000 twice as fast per guardian-step
+#: as 12000, 1.3 times as fast as 2400)
+CHUNK_GUARDIANS = 6000
 
 
 def trial_seeds(seed: int, trials: int, start: int = 0) -> np.ndarray:
@@ -229,6 +233,40 @@ def _decided(rule: str | None, scenario: Scenario, state: VehicleState, r_t: np.
     return captured | hopeless | _escaped(rule, scenario, state.pos, state.vel, r_t, v_t, known)
 
 
+def _decided_live(rule: str | None, scenario: Scenario, live: _Live, r_t: np.ndarray,
+                  remaining_s: float) -> np.ndarray:
+    """`_decided` for the live trials, with the same bits, evaluating each test only where the
+    cheaper ones leave it open.
+
+    Hopeless needs a hold that can no longer complete, so none while remaining_s >= the hold
+    (held >= 0). Escaped needs a trial nobody pursues, and, in the "energy" rule, an intruder
+    receding from O and farther from it than rho_p + 0.02 (the bound with a reach of 0, and
+    every reach is >= 0), so the reaches of the guardians are computed only for those trials;
+    the "coast" rule is cheap already.
+    """
+    tracker = live.tracker
+    done = tracker.any_captured()
+    if remaining_s < tracker.hold_s - 1e-9:
+        done |= np.max(tracker.held, axis=-1) + remaining_s < tracker.hold_s - 1e-9
+    if rule == "energy":
+        idle = ~live.pursuing
+        r2 = r_t[:, 0] * r_t[:, 0] + r_t[:, 1] * r_t[:, 1]
+        dist_o = np.sqrt(r2)
+        radial = (r_t[:, 0] * live.v_t[:, 0] + r_t[:, 1] * live.v_t[:, 1]
+                  ) / np.maximum(dist_o, 1e-12)
+        receding = radial > 2.0 * center_saturation(scenario) * scenario.timing.dt
+        rows = np.flatnonzero(idle & receding
+                              & (dist_o > 1.02 * 0.0 + 0.02 + scenario.perception.rho_p))
+        if rows.size:
+            st = live.state
+            done[rows] |= _escaped(rule, scenario, st.pos[rows], st.vel[rows], r_t[rows],
+                                   live.v_t[rows], live.known[rows])
+    elif rule is not None:
+        st = live.state
+        done |= _escaped(rule, scenario, st.pos, st.vel, r_t, live.v_t, live.known)
+    return done
+
+
 # ---- the engine ------------------------------------------------------------------------------
 
 
@@ -237,7 +275,10 @@ def _distance(r_t: np.ndarray, pos: np.ndarray) -> np.ndarray:
     sqrt(sum(d^2)) (a sum of two terms is x + y in either form), without a slow 2-term reduce."""
     dx = pos[..., 0] - r_t[..., None, 0]
     dy = pos[..., 1] - r_t[..., None, 1]
-    return np.sqrt(dx * dx + dy * dy)
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx, out=dx)
 
 
 def _neighbours(scenario: Scenario, pos: np.ndarray, vel: np.ndarray, r_t: np.ndarray,
@@ -258,24 +299,39 @@ def _neighbours(scenario: Scenario, pos: np.ndarray, vel: np.ndarray, r_t: np.nd
     return r_nb, v_nb, seen
 
 
-def _accel(scenario: Scenario, p: LawParams, state: VehicleState, r_t: np.ndarray,
-           v_t: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """eq. (13) for every guardian, in two calls of `guardian_accel`: all guardians as swarming
-    (lambda = 0, where it skips eq. (5)), then the few pursuers (lambda = 1) again.
+def _advance(scenario: Scenario, p: LawParams, live: _Live, r_t: np.ndarray,
+             pairs: tuple[np.ndarray, np.ndarray], noise: np.ndarray | None) -> None:
+    """Step 3 for every live trial: eq. (13), then the vehicle model `step`, in place.
 
-    Eq. (13) is elementwise, so this gives the very bits of one call with lambda = known.
+    Eq. (13) runs in two calls of `guardian_accel`: every guardian as swarming (lambda = 0,
+    where it skips eq. (5)), and the few pursuers, `pairs` = (trial rows, guardian columns) of
+    `live.known`, again with lambda = 1; eq. (13) is elementwise, so this gives the very bits of
+    one call with lambda = known. The swarming call and the step run over blocks of
+    CHUNK_GUARDIANS guardians: their dozens of temporaries then stay in the cache.
     """
-    nb = (_neighbours(scenario, state.pos, state.vel, r_t, v_t, known)
+    veh, dt = scenario.vehicle, scenario.timing.dt
+    st, v_t = live.state, live.v_t
+    nb = (_neighbours(scenario, st.pos, st.vel, r_t, v_t, live.known)
           if p.k_avoid > 0 else (None, None, None))
-    a_n = known.shape
-    acc = guardian_accel(state.pos, state.vel, np.zeros(a_n), r_t[:, None, :], v_t[:, None, :],
-                         *nb, p)
-    if np.any(known):
-        rows = np.nonzero(known)
-        sub_nb = tuple(x[rows] for x in nb) if nb[0] is not None else nb
-        acc[rows] = guardian_accel(state.pos[rows], state.vel[rows], np.ones(len(rows[0])),
-                                   r_t[rows[0]], v_t[rows[0]], *sub_nb, p)
-    return acc
+    chase = None
+    if pairs[0].size:
+        sub_nb = tuple(x[pairs] for x in nb) if nb[0] is not None else nb
+        chase = guardian_accel(st.pos[pairs], st.vel[pairs], 1.0, r_t[pairs[0]], v_t[pairs[0]],
+                               *sub_nb, p)
+    size, n = live.known.shape
+    block = max(1, CHUNK_GUARDIANS // max(n, 1))
+    acc, pipe = np.empty_like(st.acc), np.empty_like(st.pipe)
+    for lo in range(0, size, block):
+        s = slice(lo, lo + block)
+        a = guardian_accel(st.pos[s], st.vel[s], 0.0, None, None, *(x[s] if x is not None
+                           else None for x in nb), p)
+        if chase is not None:  # the pursuers of this block: pairs are sorted by row
+            i0, i1 = np.searchsorted(pairs[0], (lo, lo + block))
+            a[pairs[0][i0:i1] - lo, pairs[1][i0:i1]] = chase[i0:i1]
+        out = step(VehicleState(st.pos[s], st.vel[s], st.acc[s], st.pipe[:, s]), a, veh, dt,
+                   None if noise is None else noise[s], inplace=True)
+        acc[s], pipe[:, s] = out.acc, out.pipe
+    live.state = VehicleState(st.pos, st.vel, acc, pipe)
 
 
 def _noise_generators(scenario: Scenario, seeds: np.ndarray) -> list[np.random.Generator]:
@@ -287,6 +343,68 @@ def _noise_generators(scenario: Scenario, seeds: np.ndarray) -> list[np.random.G
         draw_intruder(scenario, rng)
         gens.append(rng)
     return gens
+
+
+class _Live:
+    """The trials of a batch still running, as arrays over them; `keep` drops decided ones."""
+
+    def __init__(self, trials: Trials, vehicle, dt: float, hold_s: float) -> None:
+        total, n = trials.pos.shape[:2]
+        state = initial_state(trials.pos, trials.vel, vehicle, dt)
+        self.state = state
+        self.idx = np.arange(total)
+        """(A,) each live trial's row in the batch"""
+        self.r0, self.v_t = trials.r0.astype(float), trials.v_t.astype(float)
+        self.known = np.zeros((total, n), dtype=bool)
+        """(A, N) lambda_i: who knows the intruder (pursues)"""
+        self.pursuing = np.zeros(total, dtype=bool)
+        """(A,) whether any guardian pursues"""
+        self.unmet = np.ones(total, dtype=bool)
+        """(A,) no guardian has pursued yet (t_encounter still open)"""
+        self.spent = np.zeros((total, n), dtype=bool)
+        self.tracker = CaptureTracker.zeros((total, n), hold_s)
+        self.d = _distance(self.r0, self.state.pos)
+
+    @property
+    def size(self) -> int:
+        return int(self.idx.size)
+
+    def hold(self, pairs: tuple[np.ndarray, np.ndarray], rho_a: float, t1: float, dt: float,
+             one_pursuit: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Step 4 (Definition 1) for the tick ending at t1; the (rows, columns) of the
+        guardians that captured at it, in row-major order.
+
+        `CaptureTracker.update` runs on the known guardians (`pairs`) only: elsewhere a
+        guardian does not pursue, so its hold is 0 and stays 0 (it held during the last tick
+        only if it knew the intruder then and the intruder was within rho_a at its end, and
+        then it knows it now: (A2)), and nothing is captured; unless a hold of 0 captures
+        every guardian at once (capture_hold_s <= 1e-9), where it runs on all of them.
+        """
+        tr = self.tracker
+        if tr.hold_s - 1e-9 <= 0:
+            holding = self.known & (self.d <= rho_a)
+            if one_pursuit:
+                self.spent |= self.known & ~holding & ~tr.captured
+                holding &= ~self.spent
+            return np.nonzero(tr.update(holding, t1, dt))
+        holding = self.d[pairs] <= rho_a
+        if one_pursuit:  # a pursuit that ended without capture is spent
+            spent = self.spent[pairs] | (~holding & ~tr.captured[pairs])
+            self.spent[pairs] = spent
+            holding &= ~spent
+        sub = CaptureTracker(tr.hold_s, tr.held[pairs], tr.captured[pairs], tr.t_capture[pairs])
+        new = sub.update(holding, t1, dt)
+        tr.held[pairs], tr.captured[pairs], tr.t_capture[pairs] = sub.held, sub.captured, \
+            sub.t_capture
+        return pairs[0][new], pairs[1][new]
+
+    def keep(self, rows: np.ndarray) -> None:
+        st, tr = self.state, self.tracker
+        self.state = VehicleState(st.pos[rows], st.vel[rows], st.acc[rows], st.pipe[:, rows])
+        self.tracker = CaptureTracker(tr.hold_s, tr.held[rows], tr.captured[rows],
+                                      tr.t_capture[rows])
+        for name in ("idx", "r0", "v_t", "known", "pursuing", "unmet", "spent", "d"):
+            setattr(self, name, getattr(self, name)[rows])
 
 
 def simulate(scenario: Scenario, trials: Trials, params: LawParams | None = None, *,
@@ -312,51 +430,44 @@ def simulate(scenario: Scenario, trials: Trials, params: LawParams | None = None
     t_end = np.full(total, ticks * dt)
     steps = 0
 
-    idx = np.arange(total)
-    state = initial_state(trials.pos, trials.vel, veh, dt)
-    r0, v_t = trials.r0.astype(float), trials.v_t.astype(float)
-    known = np.zeros((total, n), dtype=bool)
-    spent = np.zeros((total, n), dtype=bool)
-    tracker = CaptureTracker.zeros((total, n), tim.capture_hold_s)
-    d = _distance(r0, state.pos)
+    live = _Live(trials, veh, dt, tim.capture_hold_s)
+    r_t = live.r0 + live.v_t * (0 * dt)
     for k in range(ticks):
-        if idx.size == 0:
+        if live.size == 0:
             break
-        r_t = r0 + v_t * (k * dt)  # step 1
-        known = update_identity(d, known, per.rho_p, per.rho_a)  # step 2, (A2)
-        first = np.isnan(t_encounter[idx]) & np.any(known, axis=-1)
-        t_encounter[idx[first]] = k * dt
-        acc = _accel(scenario, p, state, r_t, v_t, known)  # step 3, eq. (13)
-        noise = (np.stack([gens[j].standard_normal((n, 2)) for j in idx]) if noisy else None)
-        state = step(state, acc, veh, dt, noise)
-        steps += idx.size * n
+        # step 1: r_t, the intruder at t_k (r_t1 of the last tick: the same expression)
+        live.known = update_identity(live.d, live.known, per.rho_p, per.rho_a)  # step 2, (A2)
+        pairs = np.nonzero(live.known)  # the pursuers: (trial rows, guardian columns)
+        if pairs[0].size:
+            first = pairs[0][live.unmet[pairs[0]]]
+            if first.size:
+                t_encounter[live.idx[first]] = k * dt
+                live.unmet[first] = False
+        noise = (np.stack([gens[j].standard_normal((n, 2)) for j in live.idx]) if noisy
+                 else None)
+        _advance(scenario, p, live, r_t, pairs, noise)  # step 3, eq. (13) and the vehicles
+        steps += live.size * n
         t1 = (k + 1) * dt
-        r_t1 = r0 + v_t * t1
-        d = _distance(r_t1, state.pos)
-        holding = known & (d <= per.rho_a)
-        if one_pursuit:
-            spent |= known & ~holding & ~tracker.captured
-            holding &= ~spent
-        new = tracker.update(holding, t1, dt)  # step 4, Definition 1
-        if np.any(new):
-            rows = np.flatnonzero(np.any(new, axis=-1))
-            fresh = rows[~captured[idx[rows]]]
-            captured[idx[fresh]] = True
-            t_capture[idx[fresh]] = t1
-            capturer[idx[fresh]] = np.argmax(new[fresh], axis=-1)
+        r_t = live.r0 + live.v_t * t1
+        live.d = _distance(r_t, live.state.pos)
+        rows, cols = live.hold(pairs, per.rho_a, t1, dt, one_pursuit)  # step 4, Definition 1
+        if rows.size:
+            rows, at = np.unique(rows, return_index=True)  # each trial's lowest guardian id
+            fresh = ~captured[live.idx[rows]]
+            captured[live.idx[rows[fresh]]] = True
+            t_capture[live.idx[rows[fresh]]] = t1
+            capturer[live.idx[rows[fresh]]] = cols[at[fresh]]
         if (k + 1) % CHECK_EVERY == 0:
-            done = _decided(rule, scenario, state, r_t1, v_t, known, tracker, (ticks - k - 1) * dt)
+            live.pursuing = np.zeros(live.size, dtype=bool)
+            live.pursuing[pairs[0]] = True
+            done = _decided_live(rule, scenario, live, r_t, (ticks - k - 1) * dt)
             if one_pursuit:
-                done |= np.all(spent, axis=-1)
-            if np.any(done):
-                t_end[idx[done]] = t1
-                keep = ~done
-                idx = idx[keep]
-                state = VehicleState(state.pos[keep], state.vel[keep], state.acc[keep],
-                                     state.pipe[:, keep])
-                r0, v_t, known, d, spent = r0[keep], v_t[keep], known[keep], d[keep], spent[keep]
-                tracker = CaptureTracker(tracker.hold_s, tracker.held[keep],
-                                         tracker.captured[keep], tracker.t_capture[keep])
+                done |= np.all(live.spent, axis=-1)
+            if done.any():
+                t_end[live.idx[done]] = t1
+                keep = np.flatnonzero(~done)
+                live.keep(keep)
+                r_t = r_t[keep]
     return Outcome(trials.seeds.copy(), captured, t_capture, capturer, t_encounter, t_end,
                    int(steps))
 

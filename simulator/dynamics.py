@@ -49,10 +49,13 @@ def initial_state(pos: np.ndarray, vel: np.ndarray, vehicle: VehicleConfig, dt: 
 
 
 def step(state: VehicleState, cmd: np.ndarray, vehicle: VehicleConfig, dt: float,
-         noise: np.ndarray | None = None) -> VehicleState:
+         noise: np.ndarray | None = None, *, inplace: bool = False) -> VehicleState:
     """Advance every vehicle by one tick under its commanded acceleration `cmd` (B..., 2).
 
     `noise`: (B..., 2) standard normal draws (scaled here by accel_noise), or None.
+    `inplace`: write the new position and velocity into `state`'s arrays (the Monte Carlo
+    engine's per-tick step, which allocates nothing for them) instead of new ones; the
+    returned state shares them. The arithmetic, so every bit of the result, is the same.
     """
     u = vehicle.u_max
     a_cmd = saturate(cmd, u)  # (A3)
@@ -69,6 +72,18 @@ def step(state: VehicleState, cmd: np.ndarray, vehicle: VehicleConfig, dt: float
     a_eff = a
     if noise is not None and vehicle.accel_noise > 0:
         a_eff = saturate(a + vehicle.accel_noise * noise, u)
-    pos = state.pos + state.vel * dt + 0.5 * a_eff * dt * dt
-    vel = state.vel + a_eff * dt
+    if not inplace:
+        pos = state.pos + state.vel * dt + 0.5 * a_eff * dt * dt
+        vel = state.vel + a_eff * dt
+        return VehicleState(pos, vel, a, pipe)
+    # The same two lines into state.pos and state.vel, with the same roundings: a dt is
+    # computed once, for v += a dt and for the a dt^2 / 2 term, since ((0.5 a) dt) dt and
+    # (a dt) (0.5 dt) are one real number whenever halving is exact (a dt not subnormal).
+    pos, vel = state.pos, state.vel
+    term = np.multiply(vel, dt)
+    pos += term  # r + v dt
+    a_dt = np.multiply(a_eff, dt)
+    np.multiply(a_dt, 0.5 * dt, out=term)
+    pos += term  # (r + v dt) + a dt^2 / 2
+    vel += a_dt  # v + a dt
     return VehicleState(pos, vel, a, pipe)

@@ -8,6 +8,7 @@ import pytest
 
 from agent import theory
 from agent.config import load_scenario, with_overrides
+from agent.perception import update_identity
 from simulator import batch
 from simulator.stats import clopper_pearson
 
@@ -111,3 +112,72 @@ def test_capture_probability_rises_with_gamma_at_a_fixed_orbit():
         ps.append((gamma, out.k, out.n, *clopper_pearson(out.k, out.n)))
     for (g1, k1, n1, _, hi1), (g2, k2, n2, lo2, _) in zip(ps, ps[1:], strict=False):
         assert hi1 < lo2, f"Gamma {g1}: {k1}/{n1}, Gamma {g2}: {k2}/{n2}: {ps}"
+
+
+def _plain_engine(sc, trials, one_pursuit=False) -> batch.Outcome:
+    """The engine written straightforwardly: one call of eq. (13) with lambda = known, the
+    vehicle model out of place, Definition 1 on every guardian, every trial to its decision."""
+    from agent.control import guardian_accel, law_params
+    from simulator.dynamics import VehicleState, initial_state, step
+    from simulator.outcome import CaptureTracker
+
+    p, veh, per, dt, ticks = (law_params(sc), sc.vehicle, sc.perception, sc.timing.dt, sc.ticks)
+    t, n = trials.pos.shape[:2]
+    gens = batch._noise_generators(sc, trials.seeds) if veh.accel_noise > 0 else None
+    state = initial_state(trials.pos, trials.vel, veh, dt)
+    known, spent = np.zeros((t, n), bool), np.zeros((t, n), bool)
+    tracker = CaptureTracker.zeros((t, n), sc.timing.capture_hold_s)
+    cap, t_cap = np.zeros(t, bool), np.full(t, np.nan)
+    who, t_enc = np.full(t, -1), np.full(t, np.nan)
+    t_end, live = np.full(t, ticks * dt), np.ones(t, bool)
+    d = batch._distance(trials.r0, state.pos)
+    rule = batch.escape_rule(sc)
+    for k in range(ticks):
+        r_t = trials.r0 + trials.v_t * (k * dt)
+        known = update_identity(d, known, per.rho_p, per.rho_a)
+        t_enc[np.isnan(t_enc) & known.any(-1) & live] = k * dt
+        nb = (batch._neighbours(sc, state.pos, state.vel, r_t, trials.v_t, known)
+              if p.k_avoid > 0 else (None, None, None))
+        acc = guardian_accel(state.pos, state.vel, known.astype(float), r_t[:, None],
+                             trials.v_t[:, None], *nb, p)
+        noise = np.stack([g.standard_normal((n, 2)) for g in gens]) if gens else None
+        state = step(state, acc, veh, dt, noise)
+        r_t1 = trials.r0 + trials.v_t * ((k + 1) * dt)
+        d = batch._distance(r_t1, state.pos)
+        holding = known & (d <= per.rho_a)
+        if one_pursuit:
+            spent |= known & ~holding & ~tracker.captured
+            holding &= ~spent
+        new = tracker.update(holding, (k + 1) * dt, dt)
+        first = new.any(-1) & ~cap & live
+        cap |= first
+        t_cap[first], who[first] = (k + 1) * dt, np.argmax(new[first], -1)
+        if (k + 1) % batch.CHECK_EVERY == 0:
+            done = batch._decided(rule, sc, VehicleState(state.pos, state.vel, None, None),
+                                  r_t1, trials.v_t, known, tracker, (ticks - k - 1) * dt)
+            done = live & (done | (np.all(spent, -1) if one_pursuit else False))
+            t_end[done], live = (k + 1) * dt, live & ~done
+            if not live.any():
+                break
+    return batch.Outcome(trials.seeds, cap, t_cap, who, t_enc, t_end, 0)
+
+
+@pytest.mark.parametrize("case", ["fig5", "fig5 one_pursuit", "testbed noise one_pursuit"])
+def test_fast_paths_match_the_plain_formulation(case, monkeypatch):
+    """Sparse pursuit and hold, blocks of the integration, in-place step, early ends: the same
+    outcomes as the straightforward dense loop."""
+    monkeypatch.setattr(batch, "CHUNK_GUARDIANS", 20)  # several blocks per tick
+    if case.startswith("fig5"):
+        sc = small_fig5(**{"intruder.gamma": 0.5, "swarm.v_max": 1.4})
+        seeds = batch.trial_seeds(11, 24)
+    else:
+        sc = with_overrides(load_scenario("testbed"), {
+            "swarm.n": 3, "vehicle.lag_s": 0.03, "vehicle.accel_noise": 0.2,
+            "intruder.v_t": 1.2, "intruder.arrival_window_s": [2.0, 2.5],
+            "timing.duration_s": 5.0})
+        seeds = batch.trial_seeds(5, 8)
+    trials = batch.initial_trials(sc, seeds)
+    one = "one_pursuit" in case
+    fast = batch.simulate(sc, trials, one_pursuit=one)
+    _same(fast, _plain_engine(sc, trials, one_pursuit=one))
+    assert fast.encountered.any()
