@@ -34,13 +34,13 @@ def neighbourhood(cell: Cell) -> frozenset[Cell]:
 def cells_for_disk(center: np.ndarray, radius: float, size: float) -> frozenset[Cell]:
     """Every cell that intersects the disk of `radius` around `center`."""
     x, y = float(center[0]), float(center[1])
-    out = set()
-    for cx in range(math.floor((x - radius) / size), math.floor((x + radius) / size) + 1):
-        for cy in range(math.floor((y - radius) / size), math.floor((y + radius) / size) + 1):
-            nx = min(max(x, cx * size), (cx + 1) * size)
-            ny = min(max(y, cy * size), (cy + 1) * size)
-            if (nx - x) ** 2 + (ny - y) ** 2 <= radius * radius:
-                out.add((cx, cy))
-    return frozenset(out)
+    r2 = radius * radius
+    # squared distance from the centre to the nearest point of each column and each row of
+    # cells (the nearest point of a cell is the nearest of its column in x, of its row in y)
+    gx = [(cx, (min(max(x, cx * size), (cx + 1) * size) - x) ** 2)
+          for cx in range(math.floor((x - radius) / size), math.floor((x + radius) / size) + 1)]
+    gy = [(cy, (min(max(y, cy * size), (cy + 1) * size) - y) ** 2)
+          for cy in range(math.floor((y - radius) / size), math.floor((y + radius) / size) + 1)]
+    return frozenset((cx, cy) for cx, dx2 in gx for cy, dy2 in gy if dx2 + dy2 <= r2)
 
 
