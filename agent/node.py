@@ -21,15 +21,17 @@ simulation, a mocap frame on hardware; the same code path):
 Threads: the pose and clock callbacks (indirect=False, on Zenoh's thread) decode each sample and
 file it into the tick assembly under a lock. The callback that completes a tick acts on it there
 and then (steps 4 and 1's counting), when the tick needs nothing that blocks: its own pose and
-every cell its sense disk needs have arrived, no re-subscription is pending, no parameter or
-`run_end` sample waits on the queue, no fault plan is loaded. Otherwise, and for everything that
-blocks (fetches, re-declaring subscriptions, injected stalls), it wakes the processing thread
-(the main thread) through a queue; parameter and `run_end` samples go on that queue raw. Either
-way exactly one thread acts on a tick, under the lock, and the decision is the same function of
-the same inputs (docs/runtime.md, "The hot path": acting on Zenoh's thread saves the hand-off of
-every tick to another thread). A readiness liveliness token `alive/agent/<id>` is declared after
-the subscribers. Status goes out every `timing.status_every` ticks, on every phase change and at
-exit (SIGINT, SIGTERM, the world's `run_end` event).
+every cell its sense disk needs have arrived, its clock is fresh (under half a tick old: an
+agent that falls behind acts on the newest tick and skips older ones), no re-subscription is
+pending, no parameter or `run_end` sample waits on the queue, no fault plan is loaded.
+Otherwise, and for everything that blocks (fetches, re-declaring subscriptions, injected
+stalls), it wakes the processing thread (the main thread) through a queue; parameter and
+`run_end` samples go on that queue raw. Either way exactly one thread acts on a tick, under the
+lock, and the decision is the same function of the same inputs (docs/runtime.md, "The hot path":
+acting on Zenoh's thread saves the hand-off of every tick to another thread). A readiness
+liveliness token `alive/agent/<id>` is declared after the subscribers. Status goes out every
+`timing.status_every` ticks, on every phase change and at exit (SIGINT, SIGTERM, the world's
+`run_end` event).
 
 Faults (`--faults FILE`, `agent.faults`): the agent applies its own part of the schedule, keyed
 on ticks: pose samples dropped (the tick completes without them and they are never fetched:
@@ -131,6 +133,11 @@ class AgentNode:
         self._closed = False
         """the processing loop has ended: no more ticks are acted on"""
         self._queued = 0
+        self.fresh_ns = int(scenario.timing.dt * 1e9 / 2)
+        """a tick is acted on in the callback only while its clock is younger than this (half
+        a tick): an agent that falls behind (real time, overloaded) leaves its ticks to the
+        processing thread, so that the callbacks keep filing newer samples meanwhile and it
+        acts on the newest tick, skipping older ones, as it always did"""
         """parameter and run_end samples queued, not yet handled: a tick completed meanwhile
         waits its turn on the queue (items are handled in arrival order, as ever)"""
         self.asm = TickAssembler()
@@ -247,7 +254,8 @@ class AgentNode:
         clock = self.asm.ready(self.subscribed)
         if clock is None:
             return
-        if not self.faults and not self._resubscribing and not self._queued:
+        if (not self.faults and not self._resubscribing and not self._queued
+                and time.time_ns() - clock.stamp < self.fresh_ns):
             plan = self._plan(clock, self.asm.frames.get(clock.tick, {}))
             if plan.own is not None and not plan.missing:
                 self._take(clock)

@@ -24,6 +24,7 @@ import pstats
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -75,13 +76,19 @@ def replay(rec: Recording, scenario, gid: int, session, check: list | None = Non
     """Feed guardian `gid`'s node every tick; return the ticks acted on."""
     keys = Keys(rec.swarm)
     node = AgentNode(session, keys, gid, scenario, log=io.StringIO())
+    node.fresh_ns = 1 << 62  # the recorded clocks are old: act on them as on fresh ones
     node._declare_fixed()
     first = min(rec.clocks)
     own = next(c for c, p in rec.cells[first].items() if gid in decode("pose", p).ids)
     node.resubscribe(own)
+    arrived = threading.Condition()
+
+    def on_cmd(sample) -> None:
+        with arrived:
+            check.append(sample.payload.to_bytes())
+            arrived.notify()
     if check is not None:
-        sub = session.declare_subscriber(keys.cmd(gid), lambda s: check.append(
-            s.payload.to_bytes()))
+        sub = session.declare_subscriber(keys.cmd(gid), on_cmd)
     for tick in sorted(rec.clocks):
         for cell, payload in rec.cells[tick].items():
             if cell in node.subscribed:
@@ -89,7 +96,9 @@ def replay(rec: Recording, scenario, gid: int, session, check: list | None = Non
         node.clock_in(rec.clocks[tick])
         while not node.q.empty():  # what the processing thread would do next
             node._handle(node.q.get())
-    if check is not None:
+    if check is not None:  # the session delivers on its own threads: wait for every command
+        with arrived:
+            arrived.wait_for(lambda: len(check) >= node.c["published"], timeout=30)
         sub.undeclare()
     return node.c["ticks"]
 
