@@ -23,13 +23,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+# the code measured: this checkout, or the tree named by $MOSQUITO_TREE (bench/bench_goals.py
+# measures a baseline commit with the same script)
+ROOT = Path(os.environ.get("MOSQUITO_TREE") or Path(__file__).resolve().parent.parent)
 sys.path.insert(0, str(ROOT))
 
 from agent.config import (  # noqa: E402

@@ -28,7 +28,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+# the code measured: this checkout, or the tree named by $MOSQUITO_TREE (bench/bench_goals.py
+# measures a baseline commit with the same script)
+ROOT = Path(os.environ.get("MOSQUITO_TREE") or Path(__file__).resolve().parent.parent)
 sys.path.insert(0, str(ROOT))
 
 from agent.transport import free_tcp_port, make_config, open_session  # noqa: E402

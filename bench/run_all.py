@@ -41,6 +41,9 @@ BENCHMARKS: dict[str, tuple[str, str, str]] = {
     "foxglove": ("bench_foxglove.py", "--duration 10 --repeat 2",
                  "--duration 5 --repeat 1 --export-duration 10"),
     "soak": ("soak.py", "--duration 60 --every 2", "--duration 20 --every 1"),
+    "agent_tick": ("bench_agent_tick.py", "--duration 6", "--duration 3 --repeat 1"),
+    "transport_floor": ("bench_transport_floor.py", "--seconds 8 --repeat 2",
+                        "--seconds 4 --repeat 1"),
 }
 
 

@@ -48,10 +48,50 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+# the code measured: this checkout, or the tree named by $MOSQUITO_TREE (bench/bench_goals.py
+# measures a baseline commit with the same script)
+ROOT = Path(os.environ.get("MOSQUITO_TREE") or Path(__file__).resolve().parent.parent)
 sys.path.insert(0, str(ROOT))
 
 from bench.report import Row, report  # noqa: E402
+
+_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid: int) -> float | None:
+    """User + system CPU time of process `pid` so far [s] (/proc/<pid>/stat), None if gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) "
+    return (int(fields[11]) + int(fields[12])) / _TICKS_PER_S  # utime, stime
+
+
+def cpu_per_tick_ms(series: list[tuple[float, float]], wall_s: float, dt_s: float
+                    ) -> float | None:
+    """CPU per tick [ms] of one process in a real-time run: its CPU rate between the first
+    sample after the first quarter of the run (start-up and warm-up left out) and the last,
+    times the tick period; None under 2 such samples."""
+    pts = [(t, c) for t, c in series if t >= wall_s / WINDOWS]
+    if len(pts) < 2 or pts[-1][0] <= pts[0][0]:
+        return None
+    return (pts[-1][1] - pts[0][1]) / (pts[-1][0] - pts[0][0]) * dt_s * 1e3
+
+
+def shared_kb(pid: int) -> dict[str, int] | None:
+    """Pss and private (Private_Clean + Private_Dirty) memory of `pid` [kB], from
+    /proc/<pid>/smaps_rollup: RSS counts the pages of shared libraries (libzenoh, numpy,
+    libpython) in full in every process; Pss divides them among the processes that map them,
+    and private memory is what one more process adds."""
+    try:
+        text = Path(f"/proc/{pid}/smaps_rollup").read_text()
+    except OSError:
+        return None
+    kb = {k: int(v.split()[0]) for k, _, v in (line.partition(":") for line in text.splitlines())
+          if v.strip().endswith("kB")}
+    return {"pss_kb": kb.get("Pss", 0),
+            "private_kb": kb.get("Private_Clean", 0) + kb.get("Private_Dirty", 0)}
 
 
 def rss_kb(pid: int) -> int | None:
@@ -79,6 +119,10 @@ class Sampler(threading.Thread):
         self.series, self.progress, self.stall_s = series, progress, stall_s
         self.me = os.getpid()
         self.samples: dict[str, list[tuple[float, int]]] = defaultdict(list)
+        self.cpu: dict[str, list[tuple[float, float]]] = defaultdict(list)
+        """CPU seconds of each process at each round (not saved in --series)"""
+        self.shared: dict[str, dict[str, int]] = {}
+        """each process's last `shared_kb`"""
         self.stop = threading.Event()
         self.t0 = time.monotonic()
         self.stalled_at: float | None = None
@@ -91,9 +135,14 @@ class Sampler(threading.Thread):
             procs.update({name: c.pid for name, c in list(self.launcher.children.items())
                           if c.alive()})
             for name, pid in procs.items():
-                kb = rss_kb(pid)
+                kb, cpu = rss_kb(pid), cpu_s(pid)
                 if kb is not None:
                     self.samples[name].append((t, kb))
+                if cpu is not None:
+                    self.cpu[name].append((t, cpu))
+                mem = shared_kb(pid)
+                if mem is not None:
+                    self.shared[name] = mem
             if self.series is not None:
                 tmp = self.series.with_name(self.series.name + ".tmp")
                 tmp.write_text(json.dumps(dict(self.samples)))
@@ -250,6 +299,24 @@ def key_figures(result: dict) -> list[Row]:
             Row("MCAP growth", result.get("mcap_mb_per_hour"), "MB/h"),
             Row("distinct pose keys recorded", result["pose_keys"], "keys"),
         ]
+    cpu = result.get("cpu_ms_per_tick", {})
+    agents = [v for name, v in cpu.items() if name.startswith("agent") and v is not None]
+    if agents:
+        rows.append(Row("CPU per guardian per tick (mean of agents, after warm-up)",
+                        float(np.mean(agents)), "ms"))
+    for name in ("world", "recorder", "launcher+router"):
+        if cpu.get(name) is not None:
+            rows.append(Row(f"CPU per tick: {name}", cpu[name], "ms"))
+    rss_agents = [r["last_kb"] for name, r in result["rss"].items() if name.startswith("agent")]
+    if rss_agents:
+        rows.append(Row("resident memory per guardian (mean of agents, last sample)",
+                        float(np.mean(rss_agents)) / 1024, "MiB"))
+    mem = [m for name, m in result.get("memory_kb", {}).items() if name.startswith("agent")]
+    if mem:
+        rows += [Row("memory per guardian: Pss (shared libraries divided among processes)",
+                     float(np.mean([m["pss_kb"] for m in mem])) / 1024, "MiB"),
+                 Row("memory per guardian: private (what one more guardian adds)",
+                     float(np.mean([m["private_kb"] for m in mem])) / 1024, "MiB")]
     slopes = {name: r["late_slope_kb_per_min"] for name, r in result["rss"].items()
               if r["late_slope_kb_per_min"] is not None}
     worst = max(slopes, key=slopes.get) if slopes else None
@@ -310,7 +377,11 @@ def run_soak(args: argparse.Namespace) -> tuple[dict, dict[str, list]]:
                        "stale_commands": summary["stale_commands"],
                        "samples_dropped": summary["samples_dropped"], "lost": lost,
                        "total_lost": sum(lost.values())})
-        result["tick_period_ms"]["dt"] = summary["sim_time_s"] / max(1, summary["ticks"]) * 1e3
+        dt_s = summary["sim_time_s"] / max(1, summary["ticks"])
+        result["tick_period_ms"]["dt"] = dt_s * 1e3
+        result["cpu_ms_per_tick"] = {name: cpu_per_tick_ms(series, wall, dt_s)
+                                     for name, series in sorted(sampler.cpu.items())}
+        result["memory_kb"] = dict(sorted(sampler.shared.items()))
     return result, dict(sampler.samples)
 
 
@@ -355,6 +426,10 @@ def print_report(result: dict) -> None:
               f"p99 {a['p99']:.2f} ms, max {a['max']:.1f} ms")
         print(f"  tick period: {dt}p50 {p['p50']:.2f}, p99 {p['p99']:.2f}, "
               f"max {p['max']:.1f} ms")
+    cpu = {k: v for k, v in result.get("cpu_ms_per_tick", {}).items() if v is not None}
+    if cpu:
+        print("  CPU per tick after warm-up [ms]: " +
+              ", ".join(f"{k} {v:.2f}" for k, v in cpu.items()))
     print(f"  RSS [kB]: first -> last; slope [kB/min] in quarters 2, 3, 4 and over 2-4; "
           f"verdict (flat: |slope| < {FLAT_KB_PER_MIN:g})")
 
