@@ -133,13 +133,13 @@ class AgentNode:
         self._closed = False
         """the processing loop has ended: no more ticks are acted on"""
         self._queued = 0
+        """parameter and run_end samples queued, not yet handled: a tick completed meanwhile
+        waits its turn on the queue (items are handled in arrival order, as ever)"""
         self.fresh_ns = int(scenario.timing.dt * 1e9 / 2)
         """a tick is acted on in the callback only while its clock is younger than this (half
         a tick): an agent that falls behind (real time, overloaded) leaves its ticks to the
         processing thread, so that the callbacks keep filing newer samples meanwhile and it
         acts on the newest tick, skipping older ones, as it always did"""
-        """parameter and run_end samples queued, not yet handled: a tick completed meanwhile
-        waits its turn on the queue (items are handled in arrival order, as ever)"""
         self.asm = TickAssembler()
         self.memory = MemoryState()
         self.live = LiveParams.of(scenario)
