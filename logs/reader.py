@@ -141,14 +141,18 @@ class McapLog:
                     m, channels = self._open_mmap(stack, ref.file), self._file_channels(ref.file)
                     current = ref.file
                 records = _chunk_records(m, ref.offset)
-                for cid, seq, log_t, pub_t, data in _chunk_messages(records):
+                for op, body in _records(records):
+                    if op != Opcode.MESSAGE:
+                        continue
+                    cid, seq, log_t, pub_t = _MSG.unpack_from(body, 0)
                     ch = channels.get(cid)
                     if ch is None or (wanted is not None and ch.topic not in wanted):
                         continue
                     if (start_ns is not None and log_t < start_ns) or (
                             end_ns is not None and log_t >= end_ns):
                         continue
-                    yield LogMessage(ch.topic, log_t, pub_t, data, ch.id, seq)
+                    yield LogMessage(ch.topic, log_t, pub_t, bytes(body[_MSG.size:]), ch.id,
+                                     seq)
 
     def _open_mmap(self, stack: contextlib.ExitStack, index: int):
         path = self.files[index] if self.files else self.path
@@ -227,25 +231,6 @@ def _records(buf, start: int = 0, end: int | None = None) -> Iterator[tuple[int,
             return
         yield op, view[pos + 9: pos + 9 + length]
         pos += 9 + length
-
-
-def _chunk_messages(records: bytes) -> Iterator[tuple[int, int, int, int, bytes]]:
-    """(channel id, sequence, log time, publish time, payload) of the message records of a
-    chunk's records, in order; stops at a torn record (as `_records`). One flat loop over the
-    bytes: this is the inner loop of every log command (~60,000 messages a minute of run)."""
-    message, head, rec, msg = int(Opcode.MESSAGE), _REC.size, _REC.unpack_from, _MSG.unpack_from
-    pos, end = 0, len(records)
-    while pos + head <= end:
-        op, length = rec(records, pos)
-        body, pos = pos + head, pos + head + length
-        if pos > end:
-            return
-        if op != message:
-            continue
-        if length < _MSG.size:  # a short message record: the error of unpacking it alone
-            _MSG.unpack_from(records[body:pos], 0)
-        cid, seq, log_t, pub_t = msg(records, body)
-        yield cid, seq, log_t, pub_t, records[body + _MSG.size:pos]
 
 
 def _chunk_records(m, offset: int) -> bytes:

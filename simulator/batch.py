@@ -256,7 +256,7 @@ def _decided_live(rule: str | None, scenario: Scenario, live: _Live, r_t: np.nda
                   ) / np.maximum(dist_o, 1e-12)
         receding = radial > 2.0 * center_saturation(scenario) * scenario.timing.dt
         rows = np.flatnonzero(idle & receding
-                              & (dist_o > 1.02 * 0.0 + 0.02 + scenario.perception.rho_p))
+                              & (dist_o > 0.02 + scenario.perception.rho_p))  # reach 0
         if rows.size:
             st = live.state
             done[rows] |= _escaped(rule, scenario, st.pos[rows], st.vel[rows], r_t[rows],

@@ -7,7 +7,6 @@ The pose cells and clocks by the tick each belongs to (`Frames`, built once per 
 
 from __future__ import annotations
 
-import itertools
 import json
 import weakref
 from collections import Counter, defaultdict
@@ -236,22 +235,18 @@ def _frame_times(clocks: list[Sample], poses: list[Sample]) -> dict[int, float]:
 
 
 def _bodies_of(cells: dict[tuple[int, int, int], PoseCell]) -> dict:
-    """key -> `Bodies.merge([cell])` of every cell: the same values and dtypes, decoded into
-    one array per field at once (four numpy calls in all, not four per cell); each cell's
-    Bodies are views of its rows."""
+    """key -> `Bodies.merge([cell])` of every cell, the same values and dtypes: one merge of all
+    the cells (four numpy calls in all, not four per cell), each cell's Bodies a view of its
+    rows."""
     pcs = list(cells.values())
     try:
-        ids = np.fromiter(itertools.chain.from_iterable(pc.ids for pc in pcs), dtype=np.int64)
-        kinds = np.fromiter(itertools.chain.from_iterable(pc.kinds for pc in pcs),
-                            dtype=np.int64)
+        whole = Bodies.merge(pcs)
     except OverflowError:  # an id beyond int64: fail as Bodies.merge does, on the same cell
         return {k: Bodies.merge([pc]) for k, pc in cells.items()}
-    pos = np.frombuffer(b"".join(pc.pos for pc in pcs), dtype="<f8").reshape(-1, 2).copy()
-    vel = np.frombuffer(b"".join(pc.vel for pc in pcs), dtype="<f8").reshape(-1, 2).copy()
     out, a = {}, 0
     for key, pc in zip(cells, pcs, strict=True):
         b = a + len(pc.ids)
-        out[key] = Bodies(ids[a:b], kinds[a:b], pos[a:b], vel[a:b])
+        out[key] = Bodies(whole.ids[a:b], whole.kinds[a:b], whole.pos[a:b], whole.vel[a:b])
         a = b
     return out
 

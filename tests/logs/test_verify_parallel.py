@@ -2,8 +2,8 @@
 
 `logs.verify` checks the agents in forked workers while it re-integrates the world (first as if
 every command re-executed, again when one did not); `logs.verify.index` decodes the pose cells
-into one array per field; `logs.reader` walks a chunk's records in one flat loop. Each is
-compared with the plain path on a simulated lockstep run, clean and with defects.
+in one merge, each cell a view of its rows; `logs.reader` reads what the mcap library reads.
+Each is compared with the plain path on a simulated lockstep run, clean and with defects.
 """
 
 from __future__ import annotations
