@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     """The handler: check, sweep, write `--json` and `--plot`, print the summary."""
     _check(args)
     from agent.config import load_scenario
-    from simulator import reproduce, sweep_plot
+    from simulator import reproduce, sweep_plot, testbed
 
     base = load_scenario(args.scenario, parse_overrides(args.overrides))
     kw = {"trials": args.trials, "seed": args.seed, "base": base, "workers": args.workers,
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
             extra = {"latencies": args.latencies} if args.latencies else {}
             if args.b is not None:
                 extra["b"] = args.b
-            result = reproduce.testbed(latency=args.latency, swarm_gamma=args.swarm_gamma,
+            result = testbed.testbed(latency=args.latency, swarm_gamma=args.swarm_gamma,
                                        h_des=args.h_des, curve_trials=args.curve_trials,
                                        **extra, **kw)
     except (OSError, TimeoutError) as exc:

@@ -11,7 +11,7 @@ import pytest
 
 from agent.cli import main
 from agent.config import load_scenario
-from simulator import batch, reproduce
+from simulator import batch, reproduce, testbed
 from simulator.stats import clopper_pearson, hoeffding_halfwidth
 from simulator.sweep import run_cells
 
@@ -142,7 +142,7 @@ def test_fast_overrides_build_the_same_scenarios_as_the_config_module():
         return scenario_from_dict(data)
 
     base = load_scenario("fig5")
-    for ov in (reproduce.orbit_cell(base, 0.3, 1.2), reproduce.static_case(0.17, 1.4),
-               reproduce.swarm_case(0.1, 1.43, None, [8, 12]),
+    for ov in (reproduce.orbit_cell(base, 0.3, 1.2), testbed.static_case(0.17, 1.4),
+               testbed.swarm_case(0.1, 1.43, None, [8, 12]),
                {"perception.rho_p": 0.3, "swarm.n": 4, "timing.duration_s": 8}):
         assert with_overrides(base, ov) == as_data(base, ov)
