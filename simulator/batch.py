@@ -27,6 +27,18 @@ A trial ends at the horizon (`timing.duration_s`) or, earlier, once it is decide
 `CHECK_EVERY` ticks): a guardian captured; or no capture can complete before the horizon; or
 nobody pursues and the intruder has passed out of everybody's reach (see `_escaped`). Ending
 early never changes a trial's outcome, only the time spent on it.
+
+The encounter criterion of Section III-C. Besides the simulated pursuit (Definition 1), the
+paper scores an orbit by the chance that a guardian meets the intruder (comes within rho_p, the
+moment (A2) reveals it) with a relative velocity that satisfies eq. (6), ||v_T - v_i|| <= v0.
+The engine records, for every guardian, the relative speed ||v_T - v_i(t_k)|| at the first tick
+t_k at which it knows the intruder (`Outcome.v_encounter`): a pure function of the swarming
+motion up to that tick, which the pursuit of others does not change where guardians do not
+avoid each other. A trial that ends at its capture may still hold later first encounters, so
+`simulate(align=v_stop)` keeps each trial running until its eq. (6) outcome is fixed as well:
+some guardian met the intruder at a relative speed <= v_stop, or every guardian that has not
+met it can no longer (`_unreachable`), or the horizon. Every other field of the outcome is the
+same bits as without it (the extra ticks come after the capture is decided).
 """
 
 from __future__ import annotations
@@ -36,6 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent import theory
 from agent.config import Formation, Scenario
 from agent.control import LawParams, guardian_accel, law_params
 from agent.controller import Bodies, MemoryState, decide
@@ -59,6 +72,15 @@ CHECK_EVERY = 5
 #: enough to amortize numpy's per-call overhead (measured: 6000 twice as fast per guardian-step
 #: as 12000, 1.3 times as fast as 2400)
 CHUNK_GUARDIANS = 6000
+
+
+def align_speeds(scenario: Scenario) -> tuple[float, float]:
+    """(v0, bound) [m/s]: eq. (6)'s v0 = sqrt(u_max (rho_a^2 - rho_p^2) / rho_a), and the bound
+    sqrt(c (rho_a^2 - rho_p^2)) that the proof of Prop. 2 gives for the gain c (docs/theory.md:
+    v0 is not a guarantee for c < u_max / rho_a). The two thresholds of `Outcome.aligned`."""
+    p = scenario.perception
+    return (float(theory.v0_physical(scenario.vehicle.u_max, p.rho_a, p.rho_p)),
+            float(theory.capture_speed_bound(scenario.gains.c, p.rho_a, p.rho_p)))
 
 
 def trial_seeds(seed: int, trials: int, start: int = 0) -> np.ndarray:
@@ -145,6 +167,9 @@ class Outcome:
     """(T,) time the trial was decided or reached the horizon [s]"""
     guardian_steps: int
     """guardian-ticks simulated over the batch (the engine's work)"""
+    v_encounter: np.ndarray | None = None
+    """(T, N) each guardian's relative speed ||v_T - v_i|| at its first encounter (the first
+    tick it knew the intruder) [m/s]; NaN where it had none before the trial ended"""
 
     @property
     def n(self) -> int:
@@ -158,12 +183,20 @@ class Outcome:
     def encountered(self) -> np.ndarray:
         return np.isfinite(self.t_encounter)
 
+    def aligned(self, v0: float) -> np.ndarray:
+        """(T,) bool: some guardian met the intruder at a relative speed <= v0 (eq. 6). Exact for
+        every v0 >= the `align` speed the trials ran with (see `simulate`)."""
+        v = self.v_encounter
+        return np.zeros(self.n, dtype=bool) if v is None else np.any(v <= v0, axis=-1)
+
     @staticmethod
     def concat(parts: list[Outcome]) -> Outcome:
         return Outcome(*(np.concatenate([getattr(p, f) for p in parts])
                          for f in ("seeds", "captured", "t_capture", "capturer", "t_encounter",
                                    "t_end")),
-                       sum(p.guardian_steps for p in parts))
+                       sum(p.guardian_steps for p in parts),
+                       None if any(p.v_encounter is None for p in parts)
+                       else np.concatenate([p.v_encounter for p in parts]))
 
 
 # ---- when a trial is decided -----------------------------------------------------------------
@@ -222,6 +255,29 @@ def _escaped(rule: str | None, scenario: Scenario, pos: np.ndarray, vel: np.ndar
         away = (np.sum(dr * dv, axis=-1) >= 0) & (np.sum(dr * dr, axis=-1) > rho_p * rho_p)
         return idle & np.all(away, axis=-1)
     return np.zeros(idle.shape, dtype=bool)
+
+
+def _unreachable(rule: str | None, scenario: Scenario, pos: np.ndarray, vel: np.ndarray,
+                 r_t: np.ndarray, v_t: np.ndarray, unmet: np.ndarray) -> np.ndarray:
+    """(A,) True where no guardian of `unmet` (A, N) can come within rho_p of the intruder any
+    more (all-False rows: True). `_escaped`'s proofs over those guardians alone, with no need
+    for the others to be idle: a guardian that has not met the intruder swarms, and under either
+    rule its motion does not depend on the others' (no F_avoid)."""
+    rho_p = scenario.perception.rho_p
+    none = ~np.any(unmet, axis=-1)
+    if rule == "energy":
+        u = center_saturation(scenario)
+        far = np.max(np.where(unmet, reach(pos, vel, scenario.gains.k_center, u), 0.0), axis=-1)
+        dist_o = np.sqrt(np.sum(r_t * r_t, axis=-1))
+        radial = np.sum(r_t * v_t, axis=-1) / np.maximum(dist_o, 1e-12)
+        out = (dist_o > 1.02 * far + 0.02 + rho_p) & (radial > 2.0 * u * scenario.timing.dt)
+        return none | out
+    if rule == "coast":
+        dr = r_t[..., None, :] - pos
+        dv = v_t[..., None, :] - vel
+        away = (np.sum(dr * dv, axis=-1) >= 0) & (np.sum(dr * dr, axis=-1) > rho_p * rho_p)
+        return none | np.all(away | ~unmet, axis=-1)
+    return none
 
 
 def _decided(rule: str | None, scenario: Scenario, state: VehicleState, r_t: np.ndarray,
@@ -361,6 +417,10 @@ class _Live:
         """(A,) whether any guardian pursues"""
         self.unmet = np.ones(total, dtype=bool)
         """(A,) no guardian has pursued yet (t_encounter still open)"""
+        self.met = np.zeros((total, n), dtype=bool)
+        """(A, N) each guardian has had its first encounter"""
+        self.v_min = np.full(total, np.inf)
+        """(A,) the smallest relative speed at a first encounter so far [m/s]"""
         self.spent = np.zeros((total, n), dtype=bool)
         self.tracker = CaptureTracker.zeros((total, n), hold_s)
         self.d = _distance(self.r0, self.state.pos)
@@ -403,17 +463,22 @@ class _Live:
         self.state = VehicleState(st.pos[rows], st.vel[rows], st.acc[rows], st.pipe[:, rows])
         self.tracker = CaptureTracker(tr.hold_s, tr.held[rows], tr.captured[rows],
                                       tr.t_capture[rows])
-        for name in ("idx", "r0", "v_t", "known", "pursuing", "unmet", "spent", "d"):
+        for name in ("idx", "r0", "v_t", "known", "pursuing", "unmet", "met", "v_min", "spent",
+                     "d"):
             setattr(self, name, getattr(self, name)[rows])
 
 
 def simulate(scenario: Scenario, trials: Trials, params: LawParams | None = None, *,
-             one_pursuit: bool = False) -> Outcome:
+             one_pursuit: bool = False, align: float | None = None) -> Outcome:
     """Run every trial of `trials` under `scenario`'s physics, law and timing.
 
     one_pursuit: a guardian whose pursuit ended without capture no longer counts (Prop. 1's
     question: does the pursuit that starts at the encounter capture?). Off by default, as in the
     world process: there a guardian that lost the target may meet it again and capture it.
+    align: a relative speed v_stop [m/s]; each trial then also runs until its eq. (6) outcome is
+    fixed for every v0 >= v_stop (`Outcome.aligned`): a first encounter at <= v_stop, or no more
+    first encounters possible (see the module docstring). None: trials end as soon as their
+    capture is decided, and `v_encounter` holds the first encounters up to then.
     """
     p = params or law_params(scenario)
     veh, per, tim = scenario.vehicle, scenario.perception, scenario.timing
@@ -428,6 +493,7 @@ def simulate(scenario: Scenario, trials: Trials, params: LawParams | None = None
     capturer = np.full(total, -1, dtype=np.int64)
     t_encounter = np.full(total, np.nan)
     t_end = np.full(total, ticks * dt)
+    v_enc = np.full((total, n), np.nan)
     steps = 0
 
     live = _Live(trials, veh, dt, tim.capture_hold_s)
@@ -443,6 +509,14 @@ def simulate(scenario: Scenario, trials: Trials, params: LawParams | None = None
             if first.size:
                 t_encounter[live.idx[first]] = k * dt
                 live.unmet[first] = False
+            new = ~live.met[pairs]
+            if new.any():  # first encounters: ||v_T - v_i(t_k)||, eq. (6)'s relative speed
+                rows, cols = pairs[0][new], pairs[1][new]
+                dv = live.v_t[rows] - live.state.vel[rows, cols]
+                speed = np.sqrt(dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1])
+                v_enc[live.idx[rows], cols] = speed
+                live.met[rows, cols] = True
+                np.minimum.at(live.v_min, rows, speed)
         noise = (np.stack([gens[j].standard_normal((n, 2)) for j in live.idx]) if noisy
                  else None)
         _advance(scenario, p, live, r_t, pairs, noise)  # step 3, eq. (13) and the vehicles
@@ -463,13 +537,19 @@ def simulate(scenario: Scenario, trials: Trials, params: LawParams | None = None
             done = _decided_live(rule, scenario, live, r_t, (ticks - k - 1) * dt)
             if one_pursuit:
                 done |= np.all(live.spent, axis=-1)
+            if align is not None and done.any():
+                rows = np.flatnonzero(done & (live.v_min > align))
+                if rows.size:
+                    st = live.state
+                    done[rows] = _unreachable(rule, scenario, st.pos[rows], st.vel[rows],
+                                              r_t[rows], live.v_t[rows], ~live.met[rows])
             if done.any():
                 t_end[live.idx[done]] = t1
                 keep = np.flatnonzero(~done)
                 live.keep(keep)
                 r_t = r_t[keep]
     return Outcome(trials.seeds.copy(), captured, t_capture, capturer, t_encounter, t_end,
-                   int(steps))
+                   int(steps), v_enc)
 
 
 def run_batch(scenario: Scenario, seeds: np.ndarray) -> Outcome:

@@ -21,13 +21,22 @@ import os
 import sys
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from agent.config import Scenario, with_overrides
-from simulator.batch import Draws, Outcome, Trials, draw, place, simulate, trial_seeds
+from simulator.batch import (
+    Draws,
+    Outcome,
+    Trials,
+    align_speeds,
+    draw,
+    place,
+    simulate,
+    trial_seeds,
+)
 from simulator.stats import clopper_pearson
 
 #: trials per task: big enough for numpy to be efficient, small enough to balance and report
@@ -49,6 +58,14 @@ class CellResult:
     """trials in which some guardian started a pursuit (a close encounter, within rho_p)"""
     mean_t_capture: float
     """mean capture time over captured trials [s] (NaN if none)"""
+    k_align: int | None = None
+    """trials with a first encounter at a relative speed <= eq. (6)'s v0 (`run_cells(align=)`)"""
+    k_align_bound: int | None = None
+    """the same with the bound of Prop. 2's proof, sqrt(c (rho_a^2 - rho_p^2))"""
+    captured: np.ndarray | None = field(default=None, compare=False, repr=False)
+    """(n,) bool, trial by trial (trial k: seed + k): for paired comparisons"""
+    aligned: np.ndarray | None = field(default=None, compare=False, repr=False)
+    """(n,) bool, trial by trial: eq. (6) with v0 (with `align`)"""
 
     @property
     def p(self) -> float:
@@ -57,11 +74,36 @@ class CellResult:
     def ci(self, confidence: float = 0.95) -> tuple[float, float]:
         return clopper_pearson(self.k, self.n, confidence)
 
+    @property
+    def p_align(self) -> float:
+        return self.k_align / self.n if self.n and self.k_align is not None else float("nan")
+
+    def ci_align(self, confidence: float = 0.95) -> tuple[float, float]:
+        return clopper_pearson(self.k_align or 0, self.n, confidence)
+
+    @property
+    def p_align_bound(self) -> float:
+        return (self.k_align_bound / self.n if self.n and self.k_align_bound is not None
+                else float("nan"))
+
+    def criterion(self, name: str) -> tuple[int, float, tuple[float, float]]:
+        """(k, p, ci95) under a capture criterion: "capture" (simulated pursuit, Definition 1),
+        "align" (an encounter within eq. (6)'s v0) or "align_bound" (within the proof's bound)."""
+        k = {"capture": self.k, "align": self.k_align, "align_bound": self.k_align_bound}[name]
+        if k is None:
+            raise ValueError(f"criterion {name!r} was not recorded: run_cells(align=True)")
+        return k, k / self.n, clopper_pearson(k, self.n)
+
     def to_dict(self) -> dict[str, Any]:
         lo, hi = self.ci()
         t = None if np.isnan(self.mean_t_capture) else round(float(self.mean_t_capture), 4)
-        return {"k": self.k, "n": self.n, "p": self.p, "ci95": [lo, hi],
-                "encounters": self.encounters, "mean_t_capture_s": t}
+        out = {"k": self.k, "n": self.n, "p": self.p, "ci95": [lo, hi],
+               "encounters": self.encounters, "mean_t_capture_s": t}
+        if self.k_align is not None:
+            out.update({"k_align": self.k_align, "p_align": self.p_align,
+                        "ci95_align": list(self.ci_align()), "k_align_bound": self.k_align_bound,
+                        "p_align_bound": self.p_align_bound})
+        return out
 
 
 def physics_key(sc: Scenario) -> Scenario:
@@ -82,7 +124,8 @@ def _per_cell(trials: int | Sequence[int], cells: int) -> list[int]:
 
 
 def plan(scenarios: Sequence[Scenario], trials: int | Sequence[int], seed: int,
-         task_trials: int = TASK_TRIALS, one_pursuit: bool = False) -> list[dict[str, Any]]:
+         task_trials: int = TASK_TRIALS, one_pursuit: bool = False, align: bool = False
+         ) -> list[dict[str, Any]]:
     """Cut the cells into tasks of about `task_trials` trials; each task shares one physics.
 
     trials: per cell, or one number for all."""
@@ -98,12 +141,14 @@ def plan(scenarios: Sequence[Scenario], trials: int | Sequence[int], seed: int,
         size = 0
         for unit in units:
             if batch and size + unit["count"] > task_trials:
-                tasks.append({"seed": seed, "one_pursuit": one_pursuit, "units": batch})
+                tasks.append({"seed": seed, "one_pursuit": one_pursuit, "align": align,
+                              "units": batch})
                 batch, size = [], 0
             batch.append(unit)
             size += unit["count"]
         if batch:
-            tasks.append({"seed": seed, "one_pursuit": one_pursuit, "units": batch})
+            tasks.append({"seed": seed, "one_pursuit": one_pursuit, "align": align,
+                          "units": batch})
     tasks.sort(key=_cost, reverse=True)  # longest first: the pool's tail is short
     return tasks
 
@@ -140,15 +185,24 @@ def run_task(task: Mapping[str, Any]) -> list[dict[str, Any]]:
         sc = unit["scenario"]
         scenarios.append(sc)
         parts.append(place(sc, _draws(sc, task["seed"], unit["start"], unit["count"])))
-    out = simulate(scenarios[0], Trials.concat(parts), one_pursuit=task.get("one_pursuit", False))
+    align = task.get("align", False)
+    speeds = align_speeds(scenarios[0]) if align else None  # the same physics in every unit
+    out = simulate(scenarios[0], Trials.concat(parts), one_pursuit=task.get("one_pursuit", False),
+                   align=min(speeds) if speeds else None)
+    aligned = out.aligned(speeds[0]) if speeds else None
+    bound = out.aligned(speeds[1]) if speeds else None
     results, at = [], 0
     for unit in task["units"]:
         sl = slice(at, at + unit["count"])
         at += unit["count"]
         cap = out.captured[sl]
-        results.append({"cell": unit["cell"], "k": int(cap.sum()), "n": int(cap.size),
-                        "encounters": int(np.isfinite(out.t_encounter[sl]).sum()),
-                        "sum_t_capture": float(np.nansum(out.t_capture[sl]))})
+        res = {"cell": unit["cell"], "start": unit["start"], "k": int(cap.sum()),
+               "n": int(cap.size), "encounters": int(np.isfinite(out.t_encounter[sl]).sum()),
+               "sum_t_capture": float(np.nansum(out.t_capture[sl])), "captured": cap.copy()}
+        if speeds:
+            res.update({"k_align": int(aligned[sl].sum()), "k_align_bound": int(bound[sl].sum()),
+                        "aligned": aligned[sl].copy()})
+        results.append(res)
     return results
 
 
@@ -197,21 +251,29 @@ def run_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *,
               trials: int | Sequence[int], seed: int,
               workers: int | None = None, dask: str | None = None,
               progress: bool | None = None, desc: str = "sweep",
-              one_pursuit: bool = False, task_trials: int = TASK_TRIALS) -> list[CellResult]:
+              one_pursuit: bool = False, align: bool = False,
+              task_trials: int = TASK_TRIALS) -> list[CellResult]:
     """Estimate P_capture in every cell with `trials` trials each (seeds seed .. seed+trials-1;
     a sequence gives each cell its own count).
 
     workers: processes on this machine (None: all cores; 1: in this process). dask: the address
     of a Dask scheduler to run the tasks on instead. progress: tqdm bar on stderr (None: only if
-    stderr is a terminal). one_pursuit: see `batch.simulate`. task_trials: trials per task.
+    stderr is a terminal). one_pursuit: see `batch.simulate`. align: also score eq. (6)'s
+    encounter criterion (`CellResult.k_align`, `k_align_bound`; `batch.simulate(align=)`).
+    task_trials: trials per task. Each result carries its trials' outcomes in seed order.
     """
     scenarios = cell_scenarios(base, cells)
-    tasks = plan(scenarios, trials, seed, task_trials, one_pursuit=one_pursuit)
+    tasks = plan(scenarios, trials, seed, task_trials, one_pursuit=one_pursuit, align=align)
     k = np.zeros(len(cells), dtype=np.int64)
     n = np.zeros(len(cells), dtype=np.int64)
     enc = np.zeros(len(cells), dtype=np.int64)
     tsum = np.zeros(len(cells))
-    with _progress(sum(_per_cell(trials, len(cells))), desc, progress) as bar:
+    counts = _per_cell(trials, len(cells))
+    captured = [np.zeros(m, dtype=bool) for m in counts]
+    aligned = [np.zeros(m, dtype=bool) for m in counts] if align else None
+    k_al = np.zeros(len(cells), dtype=np.int64)
+    k_bd = np.zeros(len(cells), dtype=np.int64)
+    with _progress(sum(counts), desc, progress) as bar:
         for res in _execute(tasks, workers, dask, bar):
             for r in res:
                 c = r["cell"]
@@ -219,9 +281,16 @@ def run_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *,
                 n[c] += r["n"]
                 enc[c] += r["encounters"]
                 tsum[c] += r["sum_t_capture"]
+                captured[c][r["start"]:r["start"] + r["n"]] = r["captured"]
+                if aligned is not None:
+                    k_al[c] += r["k_align"]
+                    k_bd[c] += r["k_align_bound"]
+                    aligned[c][r["start"]:r["start"] + r["n"]] = r["aligned"]
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_t = np.where(k > 0, tsum / np.maximum(k, 1), np.nan)
-    return [CellResult(int(k[c]), int(n[c]), int(enc[c]), float(mean_t[c]))
+    return [CellResult(int(k[c]), int(n[c]), int(enc[c]), float(mean_t[c]),
+                       int(k_al[c]) if align else None, int(k_bd[c]) if align else None,
+                       captured[c], aligned[c] if aligned is not None else None)
             for c in range(len(cells))]
 
 
