@@ -1,9 +1,10 @@
 """Prop. 1, Prop. 2 and Cor. 1 by simulation with the project's own law and vehicle model.
 
-A pursuit phase starts at t0 with the target at distance rho_p (the moment (A2) reveals it) and
-lasts while it stays within rho_a. The pursuer runs eq. (5) through `agent.control.pursuit_force`
-and moves by `simulator.dynamics.step` (A3, exact zero-order hold); the target flies straight at
-constant speed. Units are nondimensional: u_max = 1, rho_a = 1, rho_p = alpha.
+The pursuit phase is `simulator.propositions`: it starts at t0 with the target at distance
+rho_p (the moment (A2) reveals it) and lasts while it stays within rho_a. The pursuer runs
+eq. (5) through `agent.control.pursuit_force` and moves by `simulator.dynamics.step` (A3, exact
+zero-order hold); the target flies straight at constant speed. Units are nondimensional:
+u_max = 1, rho_a = 1, rho_p = alpha.
 
 What these tests establish (numbers in docs/theory.md):
 
@@ -20,72 +21,14 @@ import numpy as np
 import pytest
 
 from agent import theory
-from agent.config import VehicleConfig
-from agent.control import pursuit_force
-from simulator.dynamics import initial_state, step
-
-U, RHO_A = 1.0, 1.0
-
-
-def pursue(r_tp0, v_tp0, c, b, *, dt, t_max, v_p0=None, settle=False, delay=0.0):
-    """Run pursuit phases from t0 for a batch; per-element gains c, b broadcast to the batch.
-
-    Returns (sup_dist, escaped, captured): the largest ||r_T/P|| sampled over the horizon,
-    whether it exceeded rho_a, and (with `settle`) whether the proof's energy
-    V = |r|^2 / 2 + |v|^2 / (2c) is below rho_a^2 / 2 at the end (inside rho_a V never grows,
-    so that is capture for all later t); with `settle` the run stops once every element is
-    escaped or captured (not with a `delay` [s] of actuation, where V may grow). Eq. (5)
-    depends on c and b only through p = c r and q = b v, so per-element gains are passed as
-    pursuit_force(c r, b v, 1, 1, u_max), the same arithmetic.
-    """
-    r_tp0 = np.asarray(r_tp0, float)
-    shape = r_tp0.shape[:-1]
-    c = np.broadcast_to(np.asarray(c, float), shape)[..., None]
-    b = np.broadcast_to(np.asarray(b, float), shape)[..., None]
-    v_p0 = np.zeros(r_tp0.shape) if v_p0 is None else np.asarray(v_p0, float)
-    veh = VehicleConfig(u_max=U, delay_s=delay)
-    guard = initial_state(np.zeros(r_tp0.shape), v_p0, veh, dt)
-    r_t, v_t = r_tp0.copy(), np.asarray(v_tp0, float) + v_p0
-    sup = np.linalg.norm(r_tp0, axis=-1)
-    captured = np.zeros(shape, bool)
-    n = int(round(t_max / dt))
-    for k in range(1, n + 1):
-        f = pursuit_force(c * (r_t - guard.pos), b * (v_t - guard.vel), 1.0, 1.0, U)  # eq. (5)
-        guard = step(guard, f, veh, dt)
-        r_t = r_t + v_t * dt
-        r = r_t - guard.pos
-        sup = np.maximum(sup, np.linalg.norm(r, axis=-1))
-        if settle and k % 50 == 0:
-            v = v_t - guard.vel
-            energy = 0.5 * np.sum(r * r, -1) + np.sum(v * v, -1) / (2 * c[..., 0])
-            captured = (sup <= RHO_A) & (energy <= 0.5 * RHO_A**2)
-            if np.all(captured | (sup > RHO_A)):
-                break
-    return sup, sup > RHO_A, captured
-
-
-def through_the_guardian(alpha, gamma, rng):
-    """Prop. 1's easiest case: a target at distance rho_p flying straight at a guardian at rest."""
-    alpha, gamma = np.broadcast_arrays(np.asarray(alpha, float), np.asarray(gamma, float))
-    v_t = theory.v_t_of(gamma, U, RHO_A, alpha * RHO_A)
-    th = 2 * np.pi * rng.random(gamma.shape)
-    e = np.stack([np.cos(th), np.sin(th)], -1)
-    return alpha[..., None] * RHO_A * e, -np.asarray(v_t)[..., None] * e
-
-
-def random_encounters(n, speed, rng):
-    """Targets entering the rho_p circle: r_T/P(t0) on it, v_T/P(t0) pointing inward.
-
-    Every 8th encounter is radial (through the pursuer, the worst case for weak damping).
-    """
-    th = 2 * np.pi * rng.random(n)
-    rhat = np.stack([np.cos(th), np.sin(th)], -1)
-    phi = np.pi * (rng.random(n) - 0.5)  # angle from -rhat, so that r . v <= 0
-    phi[::8] = 0.0
-    c, s = np.cos(phi), np.sin(phi)
-    vdir = -np.stack([c * rhat[:, 0] - s * rhat[:, 1], s * rhat[:, 0] + c * rhat[:, 1]], -1)
-    return rhat, np.asarray(speed)[..., None] * vdir
-
+from simulator.propositions import (
+    RHO_A,
+    prop1_threshold,
+    pursue,
+    random_encounters,
+    through_the_guardian,
+)
+from simulator.propositions import U_MAX as U
 
 # ---- Prop. 1 -----------------------------------------------------------------------------------
 
@@ -103,23 +46,13 @@ def test_prop1_a_guardian_at_rest_never_captures_below_gamma_one():
 
 
 def _threshold(alpha, cf, b, lo=0.9, hi=3.0, rounds=3, dt=1e-3, delay=0.0):
-    """Empirical capture threshold in Gamma: (largest Gamma that escaped, smallest captured)."""
-    rng = np.random.default_rng(102)
-    for _ in range(rounds):
-        gamma = np.linspace(lo, hi, 41)
-        r0, v0 = through_the_guardian(alpha, gamma, rng)
-        if delay:  # no energy argument: the whole horizon decides
-            escaped = pursue(r0, v0, cf * U / RHO_A, b, dt=dt, t_max=15.0, delay=delay)[1]
-            captured = ~escaped
-        else:
-            _, escaped, captured = pursue(r0, v0, cf * U / RHO_A, b, dt=dt, t_max=30.0,
-                                          settle=True)
-        assert np.all(escaped | captured), "undecided encounters: lengthen the horizon"
-        assert np.all(np.diff(captured.astype(int)) >= 0), "capture is monotone in Gamma"
-        i = int(np.argmax(captured))
-        assert captured[i], f"no capture up to Gamma = {hi}"
-        lo, hi = gamma[max(i - 1, 0)], gamma[i]
-    return lo, hi
+    """Empirical capture threshold in Gamma: (largest Gamma that escaped, smallest captured).
+
+    `prop1_threshold` raises if an encounter is undecided, capture is not monotone in Gamma,
+    or nothing is captured up to `hi`.
+    """
+    return prop1_threshold(alpha, cf, b, np.random.default_rng(102), lo=lo, hi=hi,
+                           rounds=rounds, dt=dt, delay=delay)
 
 
 @pytest.mark.parametrize("b", [3.0, 30.0])
