@@ -134,6 +134,69 @@ def gamma_prop1_delay(u_max, rho_a, rho_p, delay):
     return _out(2.0 * u * (ra + rp) / v_t**2)  # eq. (2) at that speed
 
 
+#: halvings of the bisection in `gamma_prop1_latency` (the bracket is at most a few seconds wide:
+#: 2^-80 of it is far below a double's resolution)
+_BISECT_STEPS = 80
+
+
+def _lag_motion(s, lag, u):
+    """Speed [m/s] and distance [m] gained by a pursuer at rest s [s] after full command u_max
+    reaches its first-order lag of time constant `lag` [s] (a(s) = u (1 - exp(-s / lag)))."""
+    t = np.where(lag > 0, lag, 1.0)
+    e = -np.expm1(-s / t)  # 1 - exp(-s / T), accurate for s << T
+    speed = np.where(lag > 0, u * (s - t * e), u * s)
+    dist = np.where(lag > 0, u * (0.5 * s * s - t * s + t * t * e), 0.5 * u * s * s)
+    return speed, dist
+
+
+def gamma_prop1_latency(u_max, rho_a, rho_p, delay=0.0, lag=0.0):
+    """Prop. 1's boundary, eq. (1), for a bang-bang pursuer behind a delay and a first-order lag.
+
+    An extension, not in the paper (Section IV-A's "about 170 ms" of latency, two ways to model
+    it). Prop. 1's easiest case: the guardian at rest, the intruder's line through it at speed
+    v_T. The pursuit starts when the intruder is rho_p [m] ahead; the guardian commands u_max
+    [m/s^2] along v_T; that command passes a pure delay `delay` [s], then a first-order lag of
+    time constant `lag` [s] (da/dt = (a_cmd - a) / lag, a = 0 at first), the order of
+    `simulator.dynamics`. At s = t - delay >= 0 the guardian's acceleration, speed and distance
+    are a(s) = u_max (1 - e^(-s/lag)), v(s) = u_max (s - lag (1 - e^(-s/lag))) and
+    p(s) = u_max (s^2/2 - lag s + lag^2 (1 - e^(-s/lag))). The intruder gains on it until the
+    speeds match, v(s*) = v_T, where its lead is x(s*) = v_T (delay + s*) - p(s*) - rho_p; the
+    target escapes (A2) iff x(s*) > rho_a. No command does better: a(s) is monotone in the
+    command, so full u_max maximizes v at every instant and so minimizes x(s*).
+
+    The boundary x(s*) = rho_a is one scalar equation. Written in s*, with v_T = v(s*),
+    f(s*) = v(s*) (delay + s*) - p(s*) - (rho_a + rho_p) = 0, and df/ds* = a(s*) (delay + s*)
+    > 0, so f has one root on s* > 0 (f(0) < 0): found here by bisection. Then
+    Gamma = 2 u_max (rho_a + rho_p) / v_T^2 (eq. (2)). Without a lag, v = u_max s* and the root is
+    `gamma_prop1_delay`'s closed form, returned as such: delay = 0 gives eq. (1)'s Gamma = 1,
+    and the lag's root tends to it as lag -> 0. The testbed (u_max = 6, rho_a = 0.6,
+    rho_p = 0.4): a 0.17 s delay 1.787, a 0.17 s lag 1.616, both 2.733. Broadcasts.
+    """
+    u, ra, rp, tau, lag = np.broadcast_arrays(
+        *(np.asarray(x, dtype=float) for x in (u_max, rho_a, rho_p, delay, lag)))
+    room = ra + rp
+
+    def f(s):
+        v, p = _lag_motion(s, lag, u)
+        return v * (tau + s) - p - room  # the lead at the speed match, minus rho_a
+
+    hi = np.ones_like(u)
+    for _ in range(64):  # bracket: f(hi) >= 0 (f grows at least like u_max s^2 / 2)
+        low = f(hi) < 0
+        if not low.any():
+            break
+        hi = np.where(low, 2.0 * hi, hi)
+    lo = np.zeros_like(u)
+    for _ in range(_BISECT_STEPS):
+        mid = 0.5 * (lo + hi)
+        neg = f(mid) < 0
+        lo, hi = np.where(neg, mid, lo), np.where(neg, hi, mid)
+    v_t = _lag_motion(0.5 * (lo + hi), lag, u)[0]
+    gamma = 2.0 * u * room / v_t**2  # eq. (2) at that speed
+    closed = np.asarray(gamma_prop1_delay(u, ra, rp, tau))
+    return _out(np.where(lag > 0, gamma, closed))
+
+
 def gamma_cor1(alpha, gain_ratio=1.0):
     """The boundary of Cor. 1, eq. (7): Gamma = 2 / (1 - alpha) (NaN outside alpha in (0, 1)).
 
@@ -345,6 +408,7 @@ __all__ = [
     "gamma_of",
     "gamma_prop1",
     "gamma_prop1_delay",
+    "gamma_prop1_latency",
     "orbit_from_eps_omega",
     "potential_energy",
     "region",

@@ -307,6 +307,7 @@ THEORY_EQUATIONS = {
     "capture_speed_bound": "Prop. 2",
     "gamma_prop1": "eq. (1)",
     "gamma_prop1_delay": "eq. (1)",
+    "gamma_prop1_latency": "eq. (1)",
     "gamma_cor1": "eq. (7)",
     "gamma_cor2": "eq. (8)",
     "cor2_lhs": "eq. (8)",
