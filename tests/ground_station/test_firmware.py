@@ -158,12 +158,42 @@ def ppm_frames(edges, active=1, n=8) -> list[PpmFrame]:
     return frames
 
 
+#: one byte on the wire at 115200 baud, 8N1 (10 bits) [cycles]
+BYTE_CYCLES = 10 * 1_000_000 * CYCLES_PER_US // 115200
+
+
 def completed_frames(rx) -> list[tuple[int, framing.Frame]]:
     """(cycle of the last byte, frame) for every valid frame in what the UART received."""
-    dec, out = framing.Decoder(), []
+    return [(lo, f) for lo, _, f in completed_frames_between(rx)]
+
+
+def completed_frames_between(rx) -> list[tuple[int, int, framing.Frame]]:
+    """(earliest, latest cycle at which the firmware can have its last byte, frame) for every
+    valid frame the harness handed to the UART. The harness logs a byte when it enters simavr's
+    input FIFO; after a burst (the host or the harness stalled, then several frames came at
+    once) the UART delivers it one byte time after the one before, up to BYTE_CYCLES later per
+    byte queued: the latest bound."""
+    dec, out, wire = framing.Decoder(), [], -BYTE_CYCLES
     for cycle, b in rx:
-        out += [(cycle, f) for f in dec.feed(bytes([b]))]
+        wire = max(cycle, wire + BYTE_CYCLES)
+        out += [(cycle, wire, f) for f in dec.feed(bytes([b]))]
     return out
+
+
+def _expected_at(events, decided) -> tuple[str, float] | None:
+    """What a PPM frame decided at `decided` must carry given the frames completed before it
+    ("A": the last channels, "FS": failsafe) and the silence [ms], or None where it cannot be
+    said: before arming or within 2 frames of it, a frame completed within 1 ms of the
+    decision, or silence within 2 ms of the 100 ms edge."""
+    before = [(c, f) for c, f in events if c < decided]
+    arms = [c for c, f in before if f.type == FrameType.ARM and f.words[0]]
+    if not arms or decided - arms[-1] < 2 * 16000:
+        return None
+    chans = [(c, f) for c, f in before if f.type == FrameType.CHANNELS]
+    silence_ms = (decided - max(arms[-1], chans[-1][0])) / (1000 * CYCLES_PER_US)
+    if decided - chans[-1][0] < 16000 or 98.0 <= silence_ms <= 102.0:
+        return None
+    return ("FS" if silence_ms > 100.0 else "A"), silence_ms
 
 
 def wait_status(host, pred, what, timeout=10.0):
@@ -212,7 +242,9 @@ def test_ppm_failsafe_and_crc_in_simavr(procs, build):
         sim.stop()
 
     frames = ppm_frames(sim.edges())
-    events = completed_frames(sim.rx())
+    between = completed_frames_between(sim.rx())
+    events = [(lo, f) for lo, _, f in between]
+    latest = [(hi, f) for _, hi, f in between]
     assert sum(1 for _, f in events if f.seq in bad_seqs) == 0, "a bad frame passed the CRC"
     assert not {s.seq for s in host.status} & bad_seqs, "a bad frame was acknowledged"
     assert host.status[-1].arduino_drops == len(bad_seqs) == 15
@@ -223,16 +255,13 @@ def test_ppm_failsafe_and_crc_in_simavr(procs, build):
         assert all(abs(p - 300.0) <= 1.0 for p in fr.pulses), fr
         assert all(abs(c - b) > 50 for c, b in zip(fr.channels, B, strict=True)), \
             f"bad-CRC values reached the PPM output: {fr}"
-        before = [(c, f) for c, f in events if c < fr.decided]
-        arms = [c for c, f in before if f.type == FrameType.ARM and f.words[0]]
-        if not arms or fr.decided - arms[-1] < 2 * 16000:
-            continue  # before arming, or too close to it to say
-        chans = [(c, f) for c, f in before if f.type == FrameType.CHANNELS]
-        ref = max(arms[-1], chans[-1][0])
-        silence_ms = (fr.decided - ref) / (1000 * CYCLES_PER_US)
-        if fr.decided - chans[-1][0] < 16000 or 98.0 <= silence_ms <= 102.0:
-            continue  # a frame completed within 1 ms of the decision, or at the 100 ms edge
-        expected, key = (FS, "FS") if silence_ms > 100.0 else (list(chans[-1][1].words), "A")
+        # the firmware had each frame's last byte between the two bounds: say what the frame
+        # must carry only where both give the same answer
+        early, late = _expected_at(events, fr.decided), _expected_at(latest, fr.decided)
+        if early is None or late is None or early[0] != late[0]:
+            continue
+        key, silence_ms = early
+        expected = FS if key == "FS" else A  # every channels frame sent carries A
         assert all(abs(c - e) <= 1.0 for c, e in zip(fr.channels, expected, strict=True)), (
             f"{key} expected after {silence_ms:.1f} ms of silence, got {fr.channels}")
         checked[key] += 1
