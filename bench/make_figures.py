@@ -2,15 +2,17 @@
 
 Runs exactly the documented sweeps, through the same code as the CLI:
 
-    mosquito sweep fig5 --gamma 0.5 --json OUT/fig5_gamma0.5.json --plot IMG/fig5_gamma0.5.png
-    mosquito sweep fig5 --gamma 0.9 --json OUT/fig5_gamma0.9.json --plot IMG/fig5_gamma0.9.png
-    mosquito sweep fig6 --json OUT/fig6.json --plot IMG/fig6.png
-    mosquito sweep testbed --json OUT/testbed.json --plot IMG/testbed.png
+    mosquito sweep fig5 --gamma 0.5 --json DATA/fig5_gamma0.5.json --plot IMG/fig5_gamma0.5.png
+    mosquito sweep fig5 --gamma 0.9 --json DATA/fig5_gamma0.9.json --plot IMG/fig5_gamma0.9.png
+    mosquito sweep fig6 --json DATA/fig6.json --plot IMG/fig6.png
+    mosquito sweep testbed --json DATA/testbed.json --plot IMG/testbed.png
+    mosquito sweep sensitivity --json DATA/sensitivity.json --plot IMG/sensitivity.png
 
-The JSON files (run outputs, with their full configuration and seed) go to OUT (default
-out/figures, not committed); the PNGs to IMG (default docs/img). About 10-20 minutes on 2 cores.
+The JSON files (with their full configuration and seed) go to DATA (default docs/data: they are
+committed, so every number the README and docs/reproduction.md quote can be checked without a
+rerun); the PNGs to IMG (default docs/img). About 30 minutes on 2 cores.
 
-    .venv/bin/python bench/make_figures.py [--img docs/img] [--out out/figures] [--only fig5 ...]
+    .venv/bin/python bench/make_figures.py [--img docs/img] [--data docs/data] [--only fig5 ...]
 """
 
 from __future__ import annotations
@@ -27,13 +29,14 @@ RUNS = {
     "fig5_gamma0.9": ["fig5", "--gamma", "0.9"],
     "fig6": ["fig6"],
     "testbed": ["testbed"],
+    "sensitivity": ["sensitivity"],
 }
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--img", type=Path, default=ROOT / "docs" / "img")
-    ap.add_argument("--out", type=Path, default=ROOT / "out" / "figures")
+    ap.add_argument("--data", type=Path, default=ROOT / "docs" / "data")
     ap.add_argument("--only", nargs="*", choices=sorted(RUNS), default=None)
     a = ap.parse_args()
 
@@ -42,7 +45,7 @@ def main() -> int:
     for name, argv in RUNS.items():
         if a.only and name not in a.only:
             continue
-        full = ["sweep", *argv, "--json", str(a.out / f"{name}.json"), "--plot",
+        full = ["sweep", *argv, "--json", str(a.data / f"{name}.json"), "--plot",
                 str(a.img / f"{name}.png")]
         print("mosquito " + " ".join(full), flush=True)
         code = cli(full)

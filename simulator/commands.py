@@ -110,6 +110,7 @@ def _register_sweep(subparsers: argparse._SubParsersAction) -> None:
                     help="largest R_min [m] (default 1.25 rho_a)")
     f5.add_argument("--hold", type=float, default=2.0,
                     help="capture_hold_s of Definition 1 in every cell [s] (default 2)")
+    _optimum(f5, fresh=20000)
     _common(f5, trials=1000, scenario="fig5")
     f6 = sub.add_parser("fig6", help="optimal eps, omega and P_capture over (alpha, Gamma)")
     f6.add_argument("--alphas", type=_floats, default=None, help="comma list (0.2,...,0.8)")
@@ -121,6 +122,7 @@ def _register_sweep(subparsers: argparse._SubParsersAction) -> None:
     f6.add_argument("--vary", choices=("rho_p", "rho_a"), default="rho_p",
                     help="what alpha changes: rho_p = alpha rho_a (default), or rho_a = rho_p / "
                     "alpha with c rho_a / u_max kept")
+    _optimum(f6, fresh=1000)
     _common(f6, trials=200, scenario="fig5")
     tb = sub.add_parser("testbed", help="Section IV-C: static threshold vs latency, swarming P")
     tb.add_argument("--latency", type=float, default=0.17, help="actuation latency [s]")
@@ -133,7 +135,29 @@ def _register_sweep(subparsers: argparse._SubParsersAction) -> None:
     tb.add_argument("--b", type=float, default=None, help="pursuit damping b (default 5)")
     tb.add_argument("--curve-trials", type=int, default=400, help="trials per curve point")
     _common(tb, trials=2000, scenario="testbed")
+    se = sub.add_parser("sensitivity", help="P_capture and P_align over N and over the miss "
+                        "distance, against Gamma, at Fig. 6's optimal orbits")
+    se.add_argument("--what", choices=("n", "miss", "both"), default="both",
+                    help="the N map, the miss-distance map, or both (default)")
+    se.add_argument("--ns", type=_floats, default=None,
+                    help="comma list of guardian counts N (4,6,8,12,18,24,36,48)")
+    se.add_argument("--miss", type=_floats, default=None,
+                    help="comma list of d / (R_reach + rho_p) (0,0.2,...,1)")
+    se.add_argument("--gammas", type=_floats, default=None,
+                    help="comma subset of 0.3,0.5,0.7,0.9,1.1 (the Gammas with a Fig. 6 optimum)")
+    se.add_argument("--search", action="store_true",
+                    help="also the best orbit of a small eps x omega set (with each Gamma's "
+                    "Fig. 6 optimum) per (N, Gamma)")
+    _common(se, trials=1000, scenario="fig5")
     p.set_defaults(handler=_sweep)
+
+
+def _optimum(p: argparse.ArgumentParser, *, fresh: int) -> None:
+    p.add_argument("--refine", type=int, default=1,
+                   help="refinement levels around each optimum, half the spacing each (default 1;"
+                   " 0: the grid only)")
+    p.add_argument("--fresh-trials", type=int, default=fresh,
+                   help=f"trials of the fresh re-estimates and paired comparisons ({fresh})")
 
 
 def _common(p: argparse.ArgumentParser, *, trials: int, scenario: str) -> None:

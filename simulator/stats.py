@@ -58,3 +58,34 @@ def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
 def hoeffding_halfwidth(n: int, confidence: float = 0.95) -> float:
     """Half-width h with P(|k/n - p| >= h) <= 1 - confidence (Hoeffding's inequality)."""
     return math.sqrt(math.log(2.0 / (1.0 - confidence)) / (2.0 * n))
+
+
+def paired_difference(x: np.ndarray, y: np.ndarray, confidence: float = 0.95) -> dict:
+    """The difference p_x - p_y of two capture probabilities estimated on the same trials
+    (common random numbers: trial k of both cells has the same seed), with its interval.
+
+    The per-trial differences d_k = x_k - y_k in {-1, 0, 1} are independent across k, so the
+    mean difference has the standard error sd(d) / sqrt(n) and the interval is the normal one,
+    mean +- z sd / sqrt(n) (z = 1.96 at 95 %). Pairing removes the variance the two cells share:
+    two orbits that capture on nearly the same seeds have a narrow interval even where their
+    own Clopper-Pearson intervals overlap widely. `discordant` = (trials only x captured, only
+    y captured), McNemar's counts; with both 0 the cells agree on every trial and the interval
+    is [0, 0]. Needs n of a few hundred for the normal approximation.
+    """
+    x, y = np.asarray(x, dtype=bool), np.asarray(y, dtype=bool)
+    if x.shape != y.shape or x.ndim != 1 or x.size == 0:
+        raise ValueError(f"need two equal non-empty 1-d outcome arrays (got {x.shape}, "
+                         f"{y.shape})")
+    n = int(x.size)
+    d = x.astype(np.int8) - y.astype(np.int8)
+    mean = float(d.mean())
+    sd = float(d.std(ddof=1)) if n > 1 else 0.0
+    z = _normal_quantile(0.5 + confidence / 2.0)
+    half = z * sd / math.sqrt(n)
+    return {"difference": mean, "ci95": [mean - half, mean + half], "n": n,
+            "discordant": [int(np.count_nonzero(x & ~y)), int(np.count_nonzero(~x & y))]}
+
+
+def _normal_quantile(q: float) -> float:
+    """The standard normal quantile, by bisection on math.erf (1.959964 at 0.975)."""
+    return _bisect(lambda z: q - 0.5 * (1.0 + math.erf(z / math.sqrt(2.0))), -40.0, 40.0)

@@ -4,6 +4,8 @@
                         [--dask ADDRESS] [--json OUT] [--plot PNG]
     mosquito sweep fig6 [--alphas 0.2,0.5,0.8] [--gammas 0.3,0.6,0.9] [--trials 200] ...
     mosquito sweep testbed [--latency 0.17] [--trials 2000] ...
+    mosquito sweep sensitivity [--what n|miss|both] [--search] [--trials 1000] ...
+      (what to sweep: `simulator.sensitivity`)
 
 The work is `simulator.reproduce` (what to sweep) and `simulator.sweep` (how: all local cores by
 default, one process with --workers 1, a Dask cluster with --dask); `run` checks the arguments,
@@ -48,8 +50,14 @@ def _check(args: argparse.Namespace) -> None:
         raise ConfigError(f"--seed = {args.seed} must be >= 0")
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers = {args.workers} must be at least 1")
-    if args.figure in ("fig5", "fig6") and not (math.isfinite(args.hold) and args.hold > 0):
-        raise ConfigError(f"--hold = {args.hold} must be a positive number of seconds")
+    if args.figure in ("fig5", "fig6"):
+        if not (math.isfinite(args.hold) and args.hold > 0):
+            raise ConfigError(f"--hold = {args.hold} must be a positive number of seconds")
+        if args.refine < 0:
+            raise ConfigError(f"--refine = {args.refine} must be >= 0 (0: the grid only)")
+        if args.fresh_trials < 2:
+            raise ConfigError(f"--fresh-trials = {args.fresh_trials} must be at least 2 (a "
+                              "paired interval needs a spread)")
     if args.figure == "fig5":
         if not (math.isfinite(args.gamma) and args.gamma > 0):
             raise ConfigError(f"--gamma = {args.gamma} must be a positive number")
@@ -88,12 +96,20 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.figure == "fig5":
             result = reproduce.fig5(args.gamma, grid=args.grid, v_hi=args.v_hi, r_hi=args.r_hi,
-                                    hold_s=args.hold, **kw)
+                                    hold_s=args.hold, refine=args.refine,
+                                    fresh_trials=args.fresh_trials, **kw)
         elif args.figure == "fig6":
             extra = {k: getattr(args, n) for k, n in (("alphas", "alphas"), ("gammas", "gammas"),
                                                       ("eps", "eps"), ("omegas", "omegas"))
                      if getattr(args, n)}
-            result = reproduce.fig6(hold_s=args.hold, vary=args.vary, **extra, **kw)
+            result = reproduce.fig6(hold_s=args.hold, vary=args.vary, refine=args.refine,
+                                    fresh_trials=args.fresh_trials, **extra, **kw)
+        elif args.figure == "sensitivity":
+            from simulator import sensitivity
+
+            extra = {k: getattr(args, n) for k, n in (("ns", "ns"), ("fractions", "miss"),
+                                                      ("gammas", "gammas")) if getattr(args, n)}
+            result = sensitivity.sensitivity(args.what, search=args.search, **extra, **kw)
         else:
             extra = {"latencies": args.latencies} if args.latencies else {}
             if args.b is not None:
@@ -121,6 +137,20 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _paired_lines(best: dict[str, Any]) -> list[str]:
+    out = []
+    for shape, d in best["paired"].items():
+        if d is None:
+            if shape != best["shape"]:
+                out.append(f"    minus the best {shape}: no {shape} orbit in the sweep")
+            continue
+        c = d["cell"]
+        out.append(f"    minus the best {shape} (R_min = {c['r_min']:.3f}, v_max = "
+                   f"{c['v_max']:.3f}): {d['difference']:+.4f} [{d['ci95'][0]:+.4f}, "
+                   f"{d['ci95'][1]:+.4f}], paired on the confirmation seeds: {d['verdict']}")
+    return out
+
+
 def _clean(x: Any) -> Any:
     """JSON-safe: NaN and infinities become null, tuples lists, numpy scalars Python numbers."""
     if isinstance(x, dict):
@@ -139,22 +169,55 @@ def summary(result: dict[str, Any]) -> str:
     f = result["figure"]
     tail = f"({result['trials']} trials/cell, seed {result['seed']}, {result['elapsed_s']:.1f} s)"
     if f == "fig5":
-        b = result["best"]
-        return (f"fig5 Gamma={result['gamma']:.3g}: max P_capture = {b['p']:.3f} "
-                f"[{b['ci95'][0]:.3f}, {b['ci95'][1]:.3f}] at R_min = {b['r_min']:.3f} m, "
-                f"v_max = {b['v_max']:.3f} m/s (eps = {b['eps']:.3f}, omega = "
-                f"{b['omega']:.3f}: {b['shape']}) {tail}")
+        lines = [f"fig5 Gamma={result['gamma']:.3g} {tail}"]
+        for name, key in (("P_capture", "best"), ("P_align", "best_align")):
+            b, sc, fr = result[key], result[key]["screen"], result[key]["fresh"]
+            lines.append(
+                f"  {name} optimum R_min = {b['r_min']:.3f} m, v_max = {b['v_max']:.3f} m/s "
+                f"(eps = {b['eps']:.3f}, omega = {b['omega']:.3f}: {b['shape']}): "
+                f"{b['p']:.3f} on the sweep's seeds, {sc['p']:.3f} on screening seeds, "
+                f"{fr['p']:.3f} [{fr['ci95'][0]:.3f}, {fr['ci95'][1]:.3f}] on {fr['n']} "
+                "confirmation seeds")
+            lines.extend(_paired_lines(b))
+        return "\n".join(lines)
     if f == "fig6":
-        lines = [f"fig6 {tail}", "alpha  Gamma  P_opt  eps_opt  omega_opt"]
+        lines = [f"fig6 {tail}",
+                 "alpha  Gamma  P_capture (confirmed)  eps  omega  |  P_align (confirmed)  eps  "
+                 "omega"]
         for i, a in enumerate(result["alpha"]):
             for j, g in enumerate(result["gamma"]):
-                lines.append(f"{a:5.2f}  {g:5.2f}  {result['p_capture'][i][j]:.3f}  "
-                             f"{result['eps_opt'][i][j]:7.2f}  {result['omega_opt'][i][j]:9.2f}")
+                c, al = result["optima"][i][j]["capture"], result["optima"][i][j]["align"]
+                lines.append(f"{a:5.2f}  {g:5.2f}  {c['p']:.3f} ({c['fresh']['p']:.3f})    "
+                             f"{c['eps']:5.2f}  {c['omega']:4.2f}  |  {al['p']:.3f} "
+                             f"({al['fresh']['p']:.3f})    {al['eps']:5.2f}  {al['omega']:4.2f}")
         return "\n".join(lines)
+    if f == "sensitivity":
+        from simulator import sensitivity
+
+        return sensitivity.summary(result)
     s = result["swarm"]
     pe = "n/a" if s["p_given_encounter"] is None else f"{s['p_given_encounter']:.3f}"
-    return (f"testbed latency {result['latency_s']} s: static threshold Gamma = "
-            f"{result['static_threshold_gamma']} (closed form "
-            f"{result['static_threshold_ideal_gamma']:.3f}; paper 1.78); swarming guardian at "
-            f"Gamma {result['swarm_gamma']}: P_capture = {s['p']:.3f} [{s['ci95'][0]:.3f}, "
-            f"{s['ci95'][1]:.3f}], given an encounter {pe} (paper 6/21 = 0.29) {tail}")
+    lines = [f"testbed latency {result['latency_s']} s: static threshold Gamma = "
+             f"{result['static_threshold_gamma']} (closed form "
+             f"{result['static_threshold_ideal_gamma']:.3f}; paper 1.78); swarming guardian at "
+             f"Gamma {result['swarm_gamma']}: P_capture = {s['p']:.3f} [{s['ci95'][0]:.3f}, "
+             f"{s['ci95'][1]:.3f}], given an encounter {pe} (paper 6/21 = 0.29) {tail}"]
+    if "latency_models" in result:
+        lm = result["latency_models"]
+        lines.append(f"static threshold by latency model (dt {lm['dt']} / {lm['fine_dt']} s / "
+                     "closed form): " + "; ".join(
+                         f"{m['name']} {m['delay_s']}+{m['lag_s']} s: "
+                         f"{m['static_threshold_gamma']} / {m['static_threshold_fine_dt_gamma']}"
+                         f" / {m['closed_form_gamma']:.3f}" for m in lm["models"]))
+        lines.append("pure delay by dt (ticks, effective delay: simulated / closed form): "
+                     + "; ".join(f"{r['dt']} s ({r['delay_ticks']}, {r['effective_delay_s']:.3g}"
+                                 f" s): {r['static_threshold_gamma']} / "
+                                 f"{r['closed_form_gamma']:.3f}" for r in result["dt_table"]))
+        for law in result["swarm_definitions"]["laws"]:
+            cells = [f"{name} {c['k']}/{c['n']}" + ("" if c["p"] is None else
+                                                   f" = {c['p']:.3f}") +
+                     (" (consistent)" if c["consistent"] else "")
+                     for name in ("all", "encounter", "aware", "aligned")
+                     if (c := law[name]) is not None]
+            lines.append(f"h_des {law['h_des']}: " + ", ".join(cells))
+    return "\n".join(lines)

@@ -53,8 +53,8 @@ def test_dask_cluster_gives_the_same_results():
 def test_fig5_cli_writes_the_json_contract_and_the_figure(tmp_path, capsys):
     out, png = tmp_path / "f5.json", tmp_path / "f5.png"
     code = main(["sweep", "fig5", "--gamma", "0.9", "--grid", "3", "--trials", "12",
-                 "--workers", "1", "--set", "swarm.n=6", "--json", str(out), "--plot",
-                 str(png), "--progress"])
+                 "--fresh-trials", "30", "--workers", "1", "--set", "swarm.n=6", "--json",
+                 str(out), "--plot", str(png), "--progress"])
     assert code == 0
     err = capsys.readouterr().err
     assert "fig5 Gamma=0.9" in err and "trial" in err  # the tqdm bar
@@ -65,9 +65,33 @@ def test_fig5_cli_writes_the_json_contract_and_the_figure(tmp_path, capsys):
     for i, rm in enumerate(r["r_min"]):
         for j, vm in enumerate(r["v_max"]):
             assert (p[i][j] is None) == (rm > vm * vm / r["u_max"] + 1e-9)
-    best = r["best"]
-    assert set(best) >= {"p", "r_min", "v_max", "eps", "omega"}
-    assert best["p"] == max(x for row in p for x in row if x is not None)
+    fields = {"p", "r_min", "v_max", "eps", "omega", "shape", "ci95", "k", "n", "screen",
+              "fresh", "finalists", "paired"}
+    assert set(r["best"]) >= fields and set(r["best_align"]) >= fields
+    for name, key in (("p_capture", "best"), ("p_align", "best_align")):
+        b = r[key]
+        # the finalists are each shape's best orbits on the sweep's seeds, grid and refined
+        cands = [x for row in r[name] for x in row if x is not None]
+        cands += [o[name] for o in r["refined"]["orbits"]]
+        tops = [f["p_sweep"] for fs in b["finalists"].values() for f in fs]
+        assert max(tops) == max(cands)
+        # the optimum is the finalist best on the screening seeds
+        assert b["screen"]["p"] == max(f["p_screen"] for fs in b["finalists"].values()
+                                       for f in fs)
+        assert [b["r_min"], b["v_max"]] in [[f["r_min"], f["v_max"]]
+                                            for f in b["finalists"][b["shape"]]]
+        assert b["screen"]["n"] == 7 and b["screen"]["seed"] == 2_000_000
+        assert b["fresh"]["n"] == 30 and b["fresh"]["seed"] == 1_000_000
+        assert set(b["paired"]) == {"circular", "blended", "radial"}
+        assert b["paired"][b["shape"]] is None
+        for d in b["paired"].values():
+            if d is not None:
+                assert d["ci95"][0] <= d["difference"] <= d["ci95"][1] and d["n"] == 30
+    for i, row in enumerate(r["p_align"]):  # eq. (6) needs an encounter
+        for j, x in enumerate(row):
+            assert (x is None) == (p[i][j] is None)
+            assert x is None or 0 <= r["p_align_bound"][i][j] <= x <= r["p_encounter"][i][j]
+    assert r["refined"]["orbits"] and r["refined"]["levels"] == 1
     assert r["seed"] == 0 and r["trials"] == 12 and r["scenario"]["swarm"]["n"] == 6
     assert 0 < png.stat().st_size < 200_000
 
@@ -86,13 +110,24 @@ def test_every_cell_starts_the_intruder_out_of_everybodys_reach():
 def test_fig6_and_testbed_cli(tmp_path):
     f6 = tmp_path / "f6.json"
     assert main(["sweep", "fig6", "--alphas", "0.5", "--gammas", "0.5,0.9", "--eps", "0.3,0.9",
-                 "--omegas", "0,1", "--trials", "10", "--workers", "1", "--set", "swarm.n=4",
+                 "--omegas", "0,1", "--trials", "10", "--fresh-trials", "20", "--workers", "1",
+                 "--set", "swarm.n=4",
                  "--json", str(f6), "--plot", str(tmp_path / "f6.png")]) == 0
     r = json.loads(f6.read_text())
     assert np.shape(r["p_capture"]) == np.shape(r["eps_opt"]) == np.shape(r["omega_opt"]) == (1, 2)
-    assert r["eps_opt"][0][0] in (0.3, 0.9) and r["omega_opt"][0][1] in (0.0, 1.0)
+    assert np.shape(r["p_align"]) == np.shape(r["p_align_fresh"]) == (1, 2)
+    for crit, key in (("capture", "p_capture"), ("align", "p_align")):
+        for j in range(2):
+            opt = r["optima"][0][j][crit]
+            assert opt["p"] == r[key][0][j] and opt["fresh"]["n"] == 20
+            assert opt["fresh"]["p"] == r[key + "_fresh"][0][j]
+            grid = [x for row in (r["maps"] if crit == "capture" else r["maps_align"])[0][j]
+                    for x in row]
+            tops = [f["p_sweep"] for fs in opt["finalists"].values() for f in fs]
+            assert max(tops) >= max(grid)  # refinement only adds candidates
     alt = reproduce.fig6(alphas=(0.25,), gammas=(0.5,), eps=(0.5,), omegas=(0.0,), trials=4,
-                         vary="rho_a", workers=1)
+                         vary="rho_a", refine=0, fresh_trials=4, workers=1)
+    assert alt["eps_opt"][0][0] == pytest.approx(0.5) and alt["omega_opt"][0][0] == 0.0
     sc = alt["scenario"]
     assert alt["vary"] == "rho_a" and sc["perception"]["rho_p"] == 0.5
     tb = tmp_path / "tb.json"

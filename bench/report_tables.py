@@ -1,0 +1,200 @@
+"""The tables of docs/reproduction.md (Fig. 5, Fig. 6, the two capture criteria, the sensitivity
+maps), printed from the committed sweep results in docs/data, so that the report quotes the JSON
+and nothing else.
+
+    .venv/bin/python bench/report_tables.py [--data docs/data] [--only fig5 fig6 sensitivity]
+
+tests/test_reproduction_data.py checks that every line this prints is in docs/reproduction.md.
+Regenerate the JSON itself with bench/make_figures.py (the commands are in the report).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _ci(ci: list[float]) -> str:
+    return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+def _pm(d: dict) -> str:
+    lo, hi = d["ci95"]
+    return f"{d['difference']:+.4f} [{lo:+.4f}, {hi:+.4f}]"
+
+
+def fig5_rows(results: list[dict]) -> list[str]:
+    """One row per (Gamma, criterion): the optimum, its P on the sweep's, the screening and the
+    confirmation seeds, and its paired differences with each other shape's champion."""
+    rows = ["| Gamma | criterion | optimum (R_min, v_max) | eps, omega, shape | P: sweep seeds "
+            "| screening | confirmation | minus best circular | minus best blended | minus best "
+            "radial |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        for crit, key in (("capture", "best"), ("align", "best_align")):
+            b = r[key]
+            pair = [("(itself)" if s == b["shape"] else "-") if b["paired"][s] is None else
+                    f"{_pm(b['paired'][s])} {b['paired'][s]['verdict']}"
+                    for s in ("circular", "blended", "radial")]
+            wide = f" (v_max to {r['v_max'][-1]:g})" if r["v_max"][-1] > 2.5 + 1e-9 else ""
+            rows.append(
+                f"| {r['gamma']:g}{wide} | {crit} | ({b['r_min']:.3f} m, {b['v_max']:.3f} m/s) | "
+                f"{b['eps']:.2f}, {b['omega']:.2f}, {b['shape']} | {b['p']:.3f} | "
+                f"{b['screen']['p']:.3f} | {b['fresh']['p']:.3f} {_ci(b['fresh']['ci95'])} | "
+                + " | ".join(pair) + " |")
+    return rows
+
+
+def fig6_rows(r: dict) -> list[str]:
+    """Per (alpha, Gamma): P at the optimum re-estimated on fresh seeds, with the optimum's
+    eps / omega, for each criterion."""
+    rows = []
+    for crit, p_key, suffix in (("capture", "p_capture", ""), ("align", "p_align", "_align")):
+        rows.append(f"| {crit}: alpha \\ Gamma | " + " | ".join(f"{g:g}" for g in r["gamma"])
+                    + " |")
+        rows.append("|---|" + "---|" * len(r["gamma"]))
+        for i, a in enumerate(r["alpha"]):
+            cells = [f"{r[p_key + '_fresh'][i][j]:.3f} / {r['eps_opt' + suffix][i][j]:.2f} / "
+                     f"{r['omega_opt' + suffix][i][j]:.2f}" for j in range(len(r["gamma"]))]
+            rows.append(f"| {a:g} | " + " | ".join(cells) + " |")
+        rows.append("")
+    return rows[:-1]
+
+
+def _gamma_head(first: str, gammas: list[float]) -> list[str]:
+    return [f"| {first} | " + " | ".join(f"{g:g}" for g in gammas) + " |",
+            "|---|" + "---|" * len(gammas)]
+
+
+def _eo(eps: float, omega: float) -> str:
+    return f"({eps:g}, {omega:g})"
+
+
+def sensitivity_orbit_rows(r: dict) -> list[str]:
+    """The orbit each Gamma flies (its Fig. 6 optimum), its reach and eq. (6)'s speed bound."""
+    o = r["n_map"]["orbits"]
+    return [*_gamma_head("Gamma", [x["gamma"] for x in o]),
+            "| (eps, omega) | " + " | ".join(_eo(x["eps"], x["omega"]) for x in o) + " |",
+            "| R_min, v_max | " + " | ".join(f"{x['r_min']:.3f} m, {x['v_max']:.3f} m/s"
+                                             for x in o) + " |",
+            "| R_apo, R_reach | " + " | ".join(f"{x['r_apo']:.3f}, {x['reach']:.3f} m"
+                                               for x in o) + " |",
+            "| v_T, v_T - v0 | " + " | ".join(f"{x['v_t']:.2f}, {x['v_t_minus_v0']:.2f} m/s"
+                                              for x in o) + " |"]
+
+
+def sensitivity_n_rows(m: dict) -> list[str]:
+    """P_capture / P_align over (N, Gamma), the line through O."""
+    return [*_gamma_head("N \\ Gamma", m["gamma"]),
+            *(f"| {n} | " + " | ".join(f"{m['p_capture'][i][j]:.3f} / {m['p_align'][i][j]:.3f}"
+                                       for j in range(len(m["gamma"]))) + " |"
+              for i, n in enumerate(m["n_guardians"]))]
+
+
+def sensitivity_search_rows(s: dict) -> list[str]:
+    """P (eps, omega) of the best orbit of the search per (N, Gamma), for each criterion."""
+    rows = _gamma_head("N \\ Gamma", s["gamma"])
+    for crit, label in (("capture", "P_capture"), ("align", "P_align")):
+        for i, n in enumerate(s["n_guardians"]):
+            cells = [f"{b['p']:.3f} {_eo(b['eps'], b['omega'])}" for b in s[f"best_{crit}"][i]]
+            rows.append(f"| {f'{label}, {n}' if i == 0 else n} | " + " | ".join(cells) + " |")
+    return rows
+
+
+def sensitivity_miss_rows(m: dict) -> list[str]:
+    """P_capture / P_align / P_encounter (d) over (d / (R_reach + rho_p), Gamma), N fixed."""
+    return [*_gamma_head("f \\ Gamma", m["gamma"]),
+            *(f"| {f:g} | " + " | ".join(
+                f"{m['p_capture'][i][j]:.3f} / {m['p_align'][i][j]:.3f} / "
+                f"{m['p_encounter'][i][j]:.3f} ({m['miss_distance'][i][j]:.2f} m)"
+                for j in range(len(m["gamma"]))) + " |"
+              for i, f in enumerate(m["miss_fraction"]))]
+
+
+def _signed(x: float) -> str:
+    return f"{round(x, 3) + 0.0:+.3f}"
+
+
+def sensitivity_check_rows(r: dict) -> list[str]:
+    """The numbers the readings rest on, per Gamma: each guardian's own capture probability q
+    if the N = 4 row were 4 independent tries, how far 1 - (1 - q)^N is from the rest of the
+    column; how much the best orbit of the search beats the fixed one (P_capture), and in how
+    many N the fixed orbit is within the best's 95 % interval; the widest interval."""
+    m, s = r["n_map"], r["n_map"]["search"]
+    ns, cols = m["n_guardians"], range(len(m["gamma"]))
+    q = [1.0 - (1.0 - m["p_capture"][0][j]) ** (1.0 / ns[0]) for j in cols]
+    dev = [[1.0 - (1.0 - q[j]) ** n - m["p_capture"][i][j] for i, n in enumerate(ns) if i]
+           for j in cols]
+    gain = [[s["best_capture"][i][j]["p"] - m["p_capture"][i][j] for i in range(len(ns))]
+            for j in cols]
+    top = [max(range(len(ns)), key=lambda i, g=g: g[i]) for g in gain]
+    held = [sum(o[0] in s["best_capture"][i][j]["plateau"] for i in range(len(ns)))
+            for j, o in zip(cols, s["orbits"], strict=True)]
+    half = {c: max((hi - lo) / 2 for mp in (m, r["miss_map"]) if mp
+                   for row in mp[f"ci95_{c}"] for lo, hi in row) for c in ("capture", "align")}
+    return [*_gamma_head("Gamma", m["gamma"]),
+            f"| q = 1 - (1 - P_{ns[0]})^(1/{ns[0]}) | " + " | ".join(f"{x:.3f}" for x in q)
+            + " |",
+            f"| 1 - (1 - q)^N minus P, N = {ns[1]}-{ns[-1]} | "
+            + " | ".join(f"{_signed(min(d))} to {_signed(max(d))}" for d in dev) + " |",
+            "| best of the search minus the fixed orbit, largest (N) | "
+            + " | ".join(f"{_signed(g[t])} ({ns[t]})" for g, t in zip(gain, top, strict=True))
+            + " |",
+            "| fixed orbit within the best's 95 % interval | "
+            + " | ".join(f"{h} of {len(ns)} N" for h in held) + " |",
+            "",
+            f"Largest 95 % half-width over both maps: {half['capture']:.3f} (P_capture), "
+            f"{half['align']:.3f} (P_align)."]
+
+
+def sensitivity_rows(r: dict) -> list[str]:
+    """Every table of the Sensitivity section, blank-line separated: the orbits, the N map,
+    the search (if run), the miss-distance map (if run), the checks behind the readings."""
+    parts = [sensitivity_orbit_rows(r)]
+    if r["n_map"]:
+        parts.append(sensitivity_n_rows(r["n_map"]))
+        if r["n_map"].get("search"):
+            parts += [sensitivity_search_rows(r["n_map"]["search"]), sensitivity_check_rows(r)]
+    if r["miss_map"]:
+        parts.append(sensitivity_miss_rows(r["miss_map"]))
+    return [line for part in parts for line in (*part, "")][:-1]
+
+
+def load(data: Path, name: str) -> dict | None:
+    path = data / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def tables(data: Path, only: list[str] | None = None) -> dict[str, list[str]]:
+    out = {}
+    f5 = [x for x in (load(data, "fig5_gamma0.5"), load(data, "fig5_gamma0.9"),
+                      load(data, "fig5_gamma0.5_wide")) if x]
+    if f5 and (not only or "fig5" in only):
+        out["fig5"] = fig5_rows(f5)
+    f6 = load(data, "fig6")
+    if f6 and (not only or "fig6" in only):
+        out["fig6"] = fig6_rows(f6)
+    sens = load(data, "sensitivity")
+    if sens and (not only or "sensitivity" in only):
+        out["sensitivity"] = sensitivity_rows(sens)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=ROOT / "docs" / "data")
+    ap.add_argument("--only", nargs="*", choices=("fig5", "fig6", "sensitivity"), default=None)
+    a = ap.parse_args()
+    for name, rows in tables(a.data, a.only).items():
+        print(f"<!-- {name}: bench/report_tables.py --only {name} -->")
+        print("\n".join(rows))
+        print()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""The committed sweep results (docs/data/*.json) are what the report quotes.
+
+Every table `bench/report_tables.py` prints from them must appear verbatim in
+docs/reproduction.md, so no number there can drift from its JSON; each JSON carries the
+configuration and seed it was made with, and is consistent with itself."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import pytest
+
+from tests.support import ROOT
+
+DATA = ROOT / "docs" / "data"
+
+
+def _report_tables():
+    spec = importlib.util.spec_from_file_location("report_tables",
+                                                  ROOT / "bench" / "report_tables.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", ["fig5_gamma0.5", "fig5_gamma0.9", "fig6", "testbed"])
+def test_committed_results_carry_their_configuration(name):
+    r = json.loads((DATA / f"{name}.json").read_text())
+    assert {"scenario", "seed", "trials", "seed_rule", "version", "options"} <= set(r)
+    assert r["options"]["figure"] == r["figure"]
+
+
+def test_every_quoted_table_is_the_committed_json():
+    report = (ROOT / "docs" / "reproduction.md").read_text()
+    tables = _report_tables().tables(DATA)
+    assert set(tables) == {"fig5", "fig6", "sensitivity"}
+    for name, rows in tables.items():
+        for row in rows:
+            assert row in report, f"docs/reproduction.md lacks this {name} row: {row}"
+
+
+@pytest.mark.parametrize("gamma", ["0.5", "0.9"])
+def test_fig5_optima_are_consistent_with_their_maps(gamma):
+    r = json.loads((DATA / f"fig5_gamma{gamma}.json").read_text())
+    for key, table in (("best", "p_capture"), ("best_align", "p_align")):
+        cands = [x for row in r[table] for x in row if x is not None]
+        cands += [o[table] for o in r["refined"]["orbits"]]
+        b = r[key]
+        assert max(f["p_sweep"] for fs in b["finalists"].values() for f in fs) == max(cands)
+        assert b["screen"]["p"] == max(f["p_screen"] for fs in b["finalists"].values()
+                                       for f in fs)
+        assert b["k"] == round(b["p"] * b["n"])
+        assert b["fresh"]["n"] == r["fresh_trials"] and b["fresh"]["seed"] == r["seed"] + 10**6
+        for d in b["paired"].values():
+            if d is not None:
+                lo, hi = d["ci95"]
+                assert d["verdict"] == ("beats" if lo > 0 else "worse" if hi < 0
+                                        else "not distinguishable")
+
+
+def test_the_sensitivity_maps_fly_the_committed_fig6_optima():
+    from simulator.sensitivity import FIG6_OPTIMA
+
+    r = json.loads((DATA / "fig6.json").read_text())
+    i = r["alpha"].index(0.5)
+    for j, gamma in enumerate(r["gamma"]):
+        opt = r["optima"][i][j]["capture"]
+        assert FIG6_OPTIMA[gamma] == pytest.approx((opt["eps"], opt["omega"]), abs=1e-9)
