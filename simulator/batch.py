@@ -232,42 +232,32 @@ def reach(r: np.ndarray, v: np.ndarray, k: float, u: float) -> np.ndarray:
 
 def _escaped(rule: str | None, scenario: Scenario, pos: np.ndarray, vel: np.ndarray,
              r_t: np.ndarray, v_t: np.ndarray, pursuing: np.ndarray) -> np.ndarray:
-    """(A,) True where nobody pursues and no guardian can come within rho_p of the intruder.
-
-    "energy": the intruder recedes from O, faster than twice the measured energy drift of the
-    sampled-data orbit can widen a guardian's reach (|dE/dt| ~ u^2 dt / 2), and is farther
-    from O than every guardian's reach plus rho_p (with 2 % + 2 cm of margin).
-    "coast": every guardian recedes from the intruder at constant relative velocity and is
-    farther than rho_p from it.
-    """
-    rho_p = scenario.perception.rho_p
-    idle = ~np.any(pursuing, axis=-1)
-    if rule == "energy":
-        u = center_saturation(scenario)
-        far = np.max(reach(pos, vel, scenario.gains.k_center, u), axis=-1)
-        dist_o = np.sqrt(np.sum(r_t * r_t, axis=-1))
-        radial = np.sum(r_t * v_t, axis=-1) / np.maximum(dist_o, 1e-12)
-        out = dist_o > 1.02 * far + 0.02 + rho_p
-        return idle & out & (radial > 2.0 * u * scenario.timing.dt)
-    if rule == "coast":
-        dr = r_t[..., None, :] - pos
-        dv = v_t[..., None, :] - vel
-        away = (np.sum(dr * dv, axis=-1) >= 0) & (np.sum(dr * dr, axis=-1) > rho_p * rho_p)
-        return idle & np.all(away, axis=-1)
-    return np.zeros(idle.shape, dtype=bool)
+    """(A,) True where nobody pursues and no guardian can come within rho_p of the intruder
+    (`_unreachable` over all of them)."""
+    return ~np.any(pursuing, axis=-1) & _unreachable(rule, scenario, pos, vel, r_t, v_t)
 
 
 def _unreachable(rule: str | None, scenario: Scenario, pos: np.ndarray, vel: np.ndarray,
-                 r_t: np.ndarray, v_t: np.ndarray, unmet: np.ndarray) -> np.ndarray:
-    """(A,) True where no guardian of `unmet` (A, N) can come within rho_p of the intruder any
-    more (all-False rows: True). `_escaped`'s proofs over those guardians alone, with no need
-    for the others to be idle: a guardian that has not met the intruder swarms, and under either
-    rule its motion does not depend on the others' (no F_avoid)."""
+                 r_t: np.ndarray, v_t: np.ndarray, unmet: np.ndarray | None = None
+                 ) -> np.ndarray:
+    """(A,) True where no guardian of `unmet` (A, N; None: all) can come within rho_p of the
+    intruder any more (rows with none: True), by the scenario's `escape_rule`:
+
+    "energy": the intruder recedes from O, faster than twice the measured energy drift of the
+    sampled-data orbit can widen a guardian's reach (|dE/dt| ~ u^2 dt / 2), and is farther
+    from O than each of those guardians' reach plus rho_p (with 2 % + 2 cm of margin).
+    "coast": each of those guardians recedes from the intruder at constant relative velocity
+    and is farther than rho_p from it. None: no such proof (False).
+    A guardian that has not met the intruder swarms, and under either rule its motion does not
+    depend on the others' (no F_avoid), so the proof needs nothing of the guardians outside
+    `unmet`.
+    """
     rho_p = scenario.perception.rho_p
-    none = ~np.any(unmet, axis=-1)
+    none = np.zeros(pos.shape[:-2], dtype=bool) if unmet is None else ~np.any(unmet, axis=-1)
     if rule == "energy":
         u = center_saturation(scenario)
-        far = np.max(np.where(unmet, reach(pos, vel, scenario.gains.k_center, u), 0.0), axis=-1)
+        r = reach(pos, vel, scenario.gains.k_center, u)  # >= 0: 0 stands for "not counted"
+        far = np.max(r if unmet is None else np.where(unmet, r, 0.0), axis=-1)
         dist_o = np.sqrt(np.sum(r_t * r_t, axis=-1))
         radial = np.sum(r_t * v_t, axis=-1) / np.maximum(dist_o, 1e-12)
         out = (dist_o > 1.02 * far + 0.02 + rho_p) & (radial > 2.0 * u * scenario.timing.dt)
@@ -276,7 +266,7 @@ def _unreachable(rule: str | None, scenario: Scenario, pos: np.ndarray, vel: np.
         dr = r_t[..., None, :] - pos
         dv = v_t[..., None, :] - vel
         away = (np.sum(dr * dv, axis=-1) >= 0) & (np.sum(dr * dr, axis=-1) > rho_p * rho_p)
-        return none | np.all(away | ~unmet, axis=-1)
+        return none | np.all(away if unmet is None else away | ~unmet, axis=-1)
     return none
 
 

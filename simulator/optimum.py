@@ -88,18 +88,19 @@ Runner = Callable[[Sequence[tuple[Problem, Point]], int, int], list[CellResult]]
 """run (problem, orbit) cells with run_cells(align=True): (cells, trials, seed) -> results"""
 
 
-def best(pb: Problem, criterion: str, exclude: Point | None = None,
-         shape: str | None = None) -> Point | None:
-    """Step 1's rule: the highest P, then the largest lower bound, then the first listed."""
-    top, key = None, None
-    for pt, r in pb.results.items():
-        if pt == exclude or (shape and shape_of(eps_omega(pb.scenario, pt)[1]) != shape):
-            continue
-        _, p, ci = r.criterion(criterion)
-        k = (p, ci[0])
-        if key is None or k > key:
-            top, key = pt, k
-    return top
+def ranked(pb: Problem, criterion: str, shape: str | None = None) -> list[Point]:
+    """The orbits run so far (of one shape, or all), best first: the highest P on the sweep's
+    seeds, ties to the larger Clopper-Pearson lower bound, then to the orbit listed first."""
+    pts = [pt for pt in pb.results
+           if shape is None or shape_of(eps_omega(pb.scenario, pt)[1]) == shape]
+    order = sorted(range(len(pts)), key=lambda i: (
+        tuple(-x for x in _rank(pb.results[pts[i]], criterion)), i))
+    return [pts[i] for i in order]
+
+
+def best(pb: Problem, criterion: str) -> Point:
+    """The best orbit run so far (`ranked`)."""
+    return ranked(pb, criterion)[0]
 
 
 def refine(problems: Sequence[Problem], run: Runner, *, levels: int, trials: int,
@@ -135,14 +136,6 @@ def describe(pb: Problem, pt: Point, criterion: str) -> dict[str, Any]:
             **_stats(pb.results[pt], criterion)}
 
 
-def _top(pb: Problem, criterion: str, shape: str, count: int) -> list[Point]:
-    """The `count` best orbits of a shape on the sweep's seeds, by `best`'s ranking."""
-    pts = [pt for pt in pb.results if shape_of(eps_omega(pb.scenario, pt)[1]) == shape]
-    order = sorted(range(len(pts)), key=lambda i: (
-        tuple(-x for x in _rank(pb.results[pts[i]], criterion)), i))
-    return [pts[i] for i in order[:count]]
-
-
 def _rank(r: CellResult, criterion: str) -> tuple[float, float]:
     _, p, ci = r.criterion(criterion)
     return p, ci[0]
@@ -164,7 +157,7 @@ def report(problems: Sequence[Problem], run: Runner, *, fresh_trials: int, seed:
     of)}. screen_trials: default fresh_trials // 4 (at least 2)."""
     screen_trials = screen_trials or max(2, fresh_trials // 4)
     screen_seed, fresh_seed = seed + SCREEN_OFFSET, seed + FRESH_OFFSET
-    shortlist = {(id(pb), crit, s): _top(pb, crit, s, finalists)
+    shortlist = {(id(pb), crit, s): ranked(pb, crit, s)[:finalists]
                  for pb in problems for crit in CRITERIA for s in SHAPES}
     screened = _batch(run, [(pb, pt) for pb in problems for crit in CRITERIA for s in SHAPES
                             for pt in shortlist[id(pb), crit, s]], screen_trials, screen_seed)

@@ -56,7 +56,9 @@ def test_ties_go_to_the_larger_lower_bound_then_to_the_first_listed():
     pb = _problem({(0.1, 1.0): _result(5, 10), (0.2, 1.0): _result(50, 100),
                    (0.3, 1.0): _result(50, 100)})
     assert optimum.best(pb, "capture") == (0.2, 1.0)  # same P, tighter interval, first listed
-    assert optimum.best(pb, "capture", exclude=(0.2, 1.0)) == (0.3, 1.0)
+    assert optimum.ranked(pb, "capture") == [(0.2, 1.0), (0.3, 1.0), (0.1, 1.0)]
+    assert optimum.ranked(pb, "capture", "blended") == optimum.ranked(pb, "capture")
+    assert optimum.ranked(pb, "capture", "circular") == []
 
 
 def test_fresh_seeds_undo_the_winners_curse():
