@@ -35,7 +35,8 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run_all.py
 
-# Regenerates the few pictures committed under docs/img/ (the sweeps take 10-20 minutes).
+# Regenerates the few pictures committed under docs/img/ and the sweep results under docs/data/
+# (the sweeps take about 30 minutes on 2 cores).
 figures: $(STAMP)
 	mkdir -p out/figures
 	$(MOSQUITO) theory --plot docs/img/fig3.png
@@ -43,7 +44,7 @@ figures: $(STAMP)
 	$(MOSQUITO) plot out/figures/demo.mcap -o docs/img/logs-plot.png
 	$(MOSQUITO) run --scenario testbed --seed 7 --duration 14 --record out/figures/tb7.mcap
 	$(MOSQUITO) animate out/figures/tb7.mcap -o docs/img/run.gif --start 3 --end 13 --fps 10 --size 360
-	$(PY) bench/make_figures.py --img docs/img --out out/figures
+	$(PY) bench/make_figures.py --img docs/img --data docs/data
 
 clean:
 	rm -rf $(VENV) out *.egg-info

@@ -6,7 +6,8 @@ Runs exactly the documented sweeps, through the same code as the CLI:
     mosquito sweep fig5 --gamma 0.9 --json DATA/fig5_gamma0.9.json --plot IMG/fig5_gamma0.9.png
     mosquito sweep fig6 --json DATA/fig6.json --plot IMG/fig6.png
     mosquito sweep testbed --json DATA/testbed.json --plot IMG/testbed.png
-    mosquito sweep sensitivity --json DATA/sensitivity.json --plot IMG/sensitivity.png
+    mosquito sweep sensitivity --search --json DATA/sensitivity.json --plot IMG/sensitivity.png
+    mosquito sweep fig5 --gamma 0.5 --v-hi 4 --json DATA/fig5_gamma0.5_wide.json
 
 The JSON files (with their full configuration and seed) go to DATA (default docs/data: they are
 committed, so every number the README and docs/reproduction.md quote can be checked without a
@@ -29,8 +30,11 @@ RUNS = {
     "fig5_gamma0.9": ["fig5", "--gamma", "0.9"],
     "fig6": ["fig6"],
     "testbed": ["testbed"],
-    "sensitivity": ["sensitivity"],
+    "sensitivity": ["sensitivity", "--search"],
+    "fig5_gamma0.5_wide": ["fig5", "--gamma", "0.5", "--v-hi", "4"],  # JSON only
 }
+#: runs whose JSON the report quotes but whose picture it does not show
+NO_PLOT = {"fig5_gamma0.5_wide"}
 
 
 def main() -> int:
@@ -45,8 +49,9 @@ def main() -> int:
     for name, argv in RUNS.items():
         if a.only and name not in a.only:
             continue
-        full = ["sweep", *argv, "--json", str(a.data / f"{name}.json"), "--plot",
-                str(a.img / f"{name}.png")]
+        full = ["sweep", *argv, "--json", str(a.data / f"{name}.json")]
+        if name not in NO_PLOT:
+            full += ["--plot", str(a.img / f"{name}.png")]
         print("mosquito " + " ".join(full), flush=True)
         code = cli(full)
         if code:
