@@ -127,7 +127,10 @@ def main() -> int:
           f"{fine_digest == base_digest}")
 
     c0, t0 = cpu_s(), time.perf_counter()
-    r = reproduce.fig5(a.gamma, grid=a.grid, trials=a.trials, workers=a.workers)
+    # the map alone: no refinement, and the screening and confirmation stages at their minimum
+    # (2 trials per cell), so the figure stays the engine's speed over the grid
+    r = reproduce.fig5(a.gamma, grid=a.grid, trials=a.trials, workers=a.workers, refine=0,
+                       fresh_trials=2)
     wall, cpu = time.perf_counter() - t0, cpu_s() - c0
     cells = sum(x is not None for row in r["p_capture"] for x in row)
     total = cells * a.trials
@@ -140,7 +143,7 @@ def main() -> int:
           f"{total / (a.reference / t_ref) / 3600:.1f} h)")
     print(f"CPU / cores = {cpu / cores:.1f} s: the wall time on an otherwise idle machine "
           f"(load average now {os.getloadavg()[0]:.1f} on {cores} cores)")
-    print(f"max P = {b['p']:.3f} at R_min = {b['r_min']:.3f} m, v_max = {b['v_max']:.3f} m/s "
+    print(f"optimum P = {b['p']:.3f} at R_min = {b['r_min']:.3f} m, v_max = {b['v_max']:.3f} m/s "
           f"(eps {b['eps']:.3f}, omega {b['omega']:.3f})")
     whole = a.grid == 20 and a.trials == 1000
     report("batch", [
