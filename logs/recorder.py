@@ -41,10 +41,10 @@ from typing import Any
 import msgpack
 from mcap.writer import CompressionType, Writer
 
+import logs.layout as layout
 from agent import lifeline
 from agent.errors import LogError, WireError
 from agent.keys import Keys, check_name
-from logs import layout
 from logs.metadata import load_metadata_file, run_metadata
 
 _STAMP_TAIL = b"\xa5stamp\xcf"  # msgpack: fixstr "stamp", then uint64 (every stamp > 2^32 ns)
@@ -131,6 +131,10 @@ class Recorder:
         self.flushes = 0
         self.after_close = 0
         """samples that arrived after close() began: not part of the recording"""
+        self._clock_key, self._run_end_key = self.keys.clock(), self.keys.event("run_end")
+        self.world_heard = False
+        """a world clock was recorded: the run has a world, whose run_end ends it"""
+        self.run_end_heard = False
         self.parts: list[Path] = []
         self._queue: deque[tuple[int, str, bytes]] = deque()
         self._lock = threading.Lock()
@@ -166,6 +170,10 @@ class Recorder:
                 return
             self.received += 1
             self._queue.append((time.time_ns() if t_ns is None else t_ns, key, payload))
+        if key == self._clock_key:
+            self.world_heard = True
+        elif key == self._run_end_key:
+            self.run_end_heard = True
 
     def on_sample(self, sample) -> None:
         """zenoh subscriber callback: `push` the sample, stamped with its receive time."""
@@ -460,14 +468,18 @@ def _linger_budget(quiet_s: float) -> float:
 
 def _linger(rec: Recorder, quiet_s: float, budget_s: float) -> None:
     """After the stop signal, keep recording until nothing arrived for `quiet_s`, for at most
-    `budget_s`: samples still in flight from processes that just stopped get in."""
+    `budget_s`: samples still in flight from processes that just stopped get in. A run with a
+    world is not over before the world's run_end (its summary, published in its teardown, which
+    a loaded machine can delay past a quiet period): then it waits for that too, within the
+    budget."""
     deadline = time.monotonic() + budget_s
     last, since = rec.received, time.monotonic()
     while time.monotonic() < deadline:
         time.sleep(min(quiet_s / 5, max(0.0, deadline - time.monotonic())))
         if rec.received != last:
             last, since = rec.received, time.monotonic()
-        elif time.monotonic() - since >= quiet_s:
+        elif (time.monotonic() - since >= quiet_s
+              and (rec.run_end_heard or not rec.world_heard)):
             return
 
 
