@@ -1,3 +1,4 @@
+# PYTHON_ARGCOMPLETE_OK (argcomplete's marker: `mosquito` completes its own arguments)
 """The `mosquito` command line: one entry point; each package registers its own subcommands.
 
 Every package of the distribution has one `commands.py` whose `register(subparsers)` adds its
@@ -6,11 +7,17 @@ subcommands and points each at a handler in a domain module. They are found thro
 of the project: a package whose code is not installed, or a plug-in distribution that adds
 commands, is simply there or not. A handler takes the parsed `argparse.Namespace` and returns an
 exit code; errors derived from `MosquitoError` become one line on stderr and exit code 2.
+
+Shell completion (the `[shell]` extra; README, "Tab completion and progress bars"): when the
+shell's completion function runs `mosquito` with $_ARGCOMPLETE set, argcomplete answers from the
+parser and exits; it is imported only then, so a normal start (`mosquito --help`) does not pay
+for it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Sequence
 from importlib.metadata import EntryPoint, entry_points
@@ -63,6 +70,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _complete(parser: argparse.ArgumentParser) -> None:
+    """Answer the shell's completion request and exit, if this is one and argcomplete is
+    installed; otherwise return at once."""
+    if "_ARGCOMPLETE" not in os.environ:
+        return
+    try:
+        import argcomplete
+    except ModuleNotFoundError:  # no [shell] extra: the shell just gets no candidates
+        return
+    argcomplete.autocomplete(parser)  # prints the candidates and exits
+
+
 def module_main(
     prog: str,
     description: str,
@@ -93,6 +112,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MosquitoError as exc:
         print(f"mosquito: error: {exc}", file=sys.stderr)
         return 2
+    if argv is None:  # the real command line (a test's argv list is never a completion)
+        _complete(parser)
     args = parser.parse_args(argv)
     try:
         return int(args.handler(args) or 0)

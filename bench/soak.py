@@ -25,11 +25,13 @@ agent. Figures:
   period p99 against dt; the world's stale commands (ticks stepped with an older command).
 
     .venv/bin/python bench/soak.py [--duration 600] [--agents 12] [--every 5] [--json]
-                                   [--series FILE]
+                                   [--series FILE] [--progress | --no-progress]
     .venv/bin/python bench/soak.py --from-series FILE [--result SOAK.json] [--json]
 
 `--from-series` re-analyses a saved RSS series (`--series` of an earlier run) without running
-anything; `--result` adds the other figures of that run from its `--json` output.
+anything; `--result` adds the other figures of that run from its `--json` output. The launcher
+shows the run's progress on stderr (`agent.progress`: on a terminal without --json, or with
+--progress).
 """
 
 from __future__ import annotations
@@ -342,6 +344,8 @@ def run_soak(args: argparse.Namespace) -> tuple[dict, dict[str, list]]:
         rec = Path(tmp) / "soak.mcap"
         opts = RunOptions(scenario=args.scenario, agents=args.agents, seed=args.seed,
                           duration=args.duration, realtime=True, record=rec)
+        if hasattr(opts, "progress"):  # a $MOSQUITO_TREE from before the bar has none
+            opts.progress = False if args.json and args.progress is None else args.progress
         launcher = Launcher(opts)
         sampler = Sampler(launcher, args.every, args.series,
                           lambda: rec.stat().st_size if rec.exists() else 0, args.stall)
@@ -451,6 +455,12 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--every", type=float, default=5.0, help="RSS sampling period [s]")
     ap.add_argument("--json", action="store_true")
+    # agent.cli.add_progress_args, written out: a $MOSQUITO_TREE from before it has none
+    bar = ap.add_mutually_exclusive_group()
+    bar.add_argument("--progress", dest="progress", action="store_true", default=None,
+                     help="progress bar on stderr even when it is not a terminal")
+    bar.add_argument("--no-progress", dest="progress", action="store_false",
+                     help="no progress bar")
     ap.add_argument("--series", type=Path, default=None, metavar="FILE",
                     help="write every RSS sample (name -> [[t_s, kB], ...]) as JSON, "
                          "after every sampling round")

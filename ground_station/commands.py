@@ -110,6 +110,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="record every sample (poses, commands, ground-station telemetry, "
                    "events) to this MCAP file")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    from agent.progress import add_progress_args
+
+    add_progress_args(p)
     p.set_defaults(handler=_hil)
 
 

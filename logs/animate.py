@@ -23,6 +23,7 @@ import numpy as np
 from agent.errors import LogError
 from agent.extras import require
 from agent.perception import Phase
+from agent.progress import bar as progress_bar
 from logs.frames import Frame
 from logs.run import Tracks
 
@@ -115,8 +116,11 @@ def _writer(out: Path, fps: float):
 
 def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: float = 1.0,
             start: float | None = None, end: float | None = None, size_px: int = 480,
-            trail_s: float = 5.0, progress: bool = True) -> AnimateSummary:
-    """Write the animation of the run at `path` to `out` (.gif or .mp4)."""
+            trail_s: float = 5.0, progress: bool | None = None) -> AnimateSummary:
+    """Write the animation of the run at `path` to `out` (.gif or .mp4).
+
+    progress: a bar of the frames drawn on stderr (`agent.progress.bar`: None = only on a
+    terminal)."""
     out = Path(out)
     if out.suffix.lower() not in FORMATS:
         raise LogError(f"-o {out}: the animation must be a .gif or an .mp4 file")
@@ -128,7 +132,6 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle
 
-    tqdm = require("tqdm", "plot").tqdm
     require("foxglove", "foxglove")  # logs.foxglove draws with it
     from logs.foxglove import INTRUDER_COLOUR, PHASE_COLOURS, PROTECTED_COLOUR, ViewStyle
 
@@ -175,7 +178,7 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
         writer = _writer(out, fps)
     except OSError as exc:
         raise LogError(f"cannot write {out}: {exc}") from None
-    bar = tqdm(total=n_frames, unit="frame", desc="animate", disable=not progress, leave=False)
+    bar = progress_bar(n_frames, "animate", "frame", enabled=progress, leave=False)
     try:
         for j in range(n_frames):
             tj = t0 + j * speed / fps
@@ -222,7 +225,7 @@ def animate_command(args: argparse.Namespace) -> int:
     """The handler of `mosquito animate`."""
     s = animate(args.input, args.out, fps=args.fps, speed=args.speed, start=args.start,
                 end=args.end, size_px=args.size, trail_s=args.trail,
-                progress=not args.no_progress)
+                progress=args.progress)
     print(f"{s.output}: {s.frames} frames, t = {s.sim_start_s:.2f} .. {s.sim_end_s:.2f} s, "
           f"{s.bytes / 1e6:.2f} MB")
     return 0

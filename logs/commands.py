@@ -3,8 +3,8 @@ animate | view`.
 
 Registration only: each handler lives in the module of the work it drives (`logs.recorder`,
 `logs.replay`, `logs.verify`, `logs.analyze`, `logs.plot`, `logs.info`, `logs.foxglove_export`,
-`logs.animate`, `logs.foxglove_live`) and is imported only when its command runs: registering
-needs no optional extra.
+`logs.ros2_export`, `logs.animate`, `logs.foxglove_live`) and is imported only when its command
+runs: registering needs no optional extra.
 """
 
 from __future__ import annotations
@@ -24,7 +24,18 @@ def _handler(module: str, name: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
+def _export_handler(args: argparse.Namespace) -> int:
+    """`mosquito export`: the ROS 2 bag (`logs.ros2_export`) or the Foxglove MCAP."""
+    if args.ros_distro is not None and not args.ros2:
+        from agent.errors import ConfigError
+
+        raise ConfigError("--ros-distro applies to --ros2 only: add --ros2")
+    module = "logs.ros2_export" if args.ros2 else "logs.foxglove_export"
+    return _handler(module, "export_command")(args)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
+    from agent.progress import add_progress_args
     from logs.foxglove_live import add_view_args
     from logs.recorder import add_record_args
     from simulator.viewer import add_foxglove_arg
@@ -70,6 +81,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--jobs", type=int, default=0,
                    help="worker processes for the agents (default: one per core, up to 4, for "
                         "logs of more than 5,000 commands)")
+    add_progress_args(p)
     p.set_defaults(handler=_handler("logs.verify", "verify_command"))
 
     p = sub.add_parser("analyze", help="capture, distances, speeds, rates, latency, drops")
@@ -91,21 +103,31 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=_handler("logs.info", "info_command"))
 
-    p = sub.add_parser("export", help="convert a recorded run for Foxglove",
+    p = sub.add_parser("export", help="convert a recorded run for Foxglove or ROS 2",
                        description="Write a recorded run as an MCAP file Foxglove opens: "
                                    "/scene, /tf, /events and per-guardian series (see "
-                                   "docs/foxglove.md; layout: docs/foxglove-layout.json).")
+                                   "docs/foxglove.md; layout: docs/foxglove-layout.json); "
+                                   "with --ros2, as a rosbag2 directory for ros2 bag play "
+                                   "and rviz2 (docs/logs.md, \"ROS 2\").")
     p.add_argument("input", type=Path, metavar="IN.mcap", help="a `mosquito record` file")
-    p.add_argument("--foxglove", action="store_true",
-                   help="Foxglove's well-known schemas (the default and only format)")
-    p.add_argument("-o", "--out", type=Path, default=None, metavar="OUT.mcap",
-                   help="output file (default: IN.foxglove.mcap)")
+    fmt = p.add_mutually_exclusive_group()
+    fmt.add_argument("--foxglove", action="store_true",
+                     help="Foxglove's well-known schemas (the default)")
+    fmt.add_argument("--ros2", action="store_true",
+                     help="a rosbag2 directory (MCAP storage, CDR; needs the [ros2] and "
+                          "[foxglove] extras)")
+    p.add_argument("--ros-distro", default=None, metavar="NAME",
+                   help="with --ros2: the ROS 2 distribution whose message definitions the bag "
+                        "uses (default: the newest LTS rosbags knows; lyrical in rosbags 0.11.9)")
+    p.add_argument("-o", "--out", type=Path, default=None, metavar="OUT",
+                   help="output file (default: IN.foxglove.mcap), with --ros2 a directory "
+                        "(default: IN_ros2/)")
     p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
     p.add_argument("--trail", type=float, default=5.0, metavar="S",
                    help="trail length [s of simulated time] (Fig. 8a: 5)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(handler=_handler("logs.foxglove_export", "export_command"))
+    add_progress_args(p)
+    p.set_defaults(handler=_export_handler)
 
     p = sub.add_parser("animate", help="a GIF or MP4 of a recorded run (Fig. 8a, moving)",
                        description="Render the Fig. 8a view of a recorded run over time: "
@@ -122,7 +144,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", type=int, default=480, metavar="PX", help="width = height (480)")
     p.add_argument("--trail", type=float, default=5.0, metavar="S",
                    help="trail length [s] (Fig. 8a: 5)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_args(p)
     p.set_defaults(handler=_handler("logs.animate", "animate_command"))
 
     p = sub.add_parser("view", help="serve a live swarm to Foxglove (WebSocket)",

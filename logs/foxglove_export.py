@@ -27,7 +27,9 @@ from typing import Any
 from agent import __version__
 from agent.errors import LogError
 from agent.extras import require
-from agent.keys import PREFIX
+from agent.keys import PREFIX, Keys
+from agent.progress import bar as progress_bar
+from agent.progress import wanted
 from logs.frames import VIEW_TOPICS, CommandGate, Frame, FrameAssembler, Note
 from logs.reader import open_log
 from logs.run import Run
@@ -109,11 +111,20 @@ def frames_and_notes(run: Run, asm: FrameAssembler | None = None,
     yield from asm.flush()
 
 
+def clock_count(run: Run) -> int:
+    """The clock messages of the run, from the log's summary (nothing decoded)."""
+    key = Keys(run.info.swarm).clock()
+    return sum(run.log.counts.get(cid, 0) for cid, ch in run.log.channels.items()
+               if ch.topic == key)
+
+
 def export(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False,
-           progress: bool = False, trail_s: float = 5.0) -> ExportSummary:
-    """Write the Foxglove view of the run at `in_path` to `out_path`; return what was done."""
+           progress: bool | None = False, trail_s: float = 5.0) -> ExportSummary:
+    """Write the Foxglove view of the run at `in_path` to `out_path`; return what was done.
+
+    progress: a bar on stderr of the frames written, out of the recorded clocks (one frame
+    each), `agent.progress.bar`: None = only on a terminal."""
     foxglove = require("foxglove", "foxglove")
-    tqdm = require("tqdm", "plot").tqdm
     from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
     from logs.foxglove import FoxgloveChannels, SceneRenderer, ViewStyle
@@ -141,11 +152,11 @@ def export(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False
     ok = closed = False
     try:
         chans = FoxgloveChannels(ctx)
-        bar = tqdm(total=run.log.message_count, unit="msg", desc="export", disable=not progress,
-                   leave=False)
+        bar = progress_bar(clock_count(run) or None, "export", "frame", enabled=progress,
+                           leave=False)
         t_first = t_last = None
         asm = assembler_for(run)
-        for item in frames_and_notes(run, asm, bar.update):
+        for item in frames_and_notes(run, asm):
             if isinstance(item, Note):
                 chans.publish_note(item)
                 continue
@@ -153,6 +164,7 @@ def export(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False
             chans.publish_frame(renderer, item)
             t_first = item.t if t_first is None else t_first
             t_last = item.t
+            bar.update()
         bar.close()
         meta = run.log.metadata.get("mosquito.run")
         if meta:  # not "mosquito.run": the export is not a recording the log tools could read
@@ -189,8 +201,8 @@ def export(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False
 def export_command(args: argparse.Namespace) -> int:
     """The handler of `mosquito export --foxglove`."""
     out = args.out or args.input.with_name(args.input.stem + ".foxglove.mcap")
-    s = export(args.input, out, overwrite=args.force, progress=not args.no_progress,
-               trail_s=args.trail)
+    s = export(args.input, out, overwrite=args.force,
+               progress=wanted(args.progress, json=args.json), trail_s=args.trail)
     for line in s.warnings:
         print(line, file=sys.stderr)
     if args.json:

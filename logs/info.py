@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Any
 
-from logs import layout
+import logs.layout as layout
 from logs.console import emit, warn
 from logs.reader import McapLog, open_log, recorder_summary
 

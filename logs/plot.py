@@ -7,6 +7,9 @@
   against |h_des| [m^2/s] over time (the tangential speed follows |h_des|);
 - Fig. 9: the distance from each pursuer to its target during pursuit [m], with rho_p (where
   pursuit starts) and rho_a (capture radius r_cap, Definition 1) marked.
+
+The panels draw what `logs.api.RunData` gives any notebook: the arrays, `speed_split()`,
+`pursuit_intervals()` and `distance()`.
 """
 
 from __future__ import annotations
@@ -18,11 +21,9 @@ import numpy as np
 
 from agent.errors import LogError
 from agent.extras import require
+from logs.api import RunData
 from logs.console import warn
 from logs.reader import McapLog, open_log
-from logs.run import Run
-from logs.series import pursuit_intervals
-from logs.series import speeds as speed_split
 
 
 def plot_run(log: McapLog, out: Path, tail_s: float = 5.0, at_s: float | None = None,
@@ -33,9 +34,9 @@ def plot_run(log: McapLog, out: Path, tail_s: float = 5.0, at_s: float | None = 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    run = Run(log)
+    run = RunData(log)
     run.load("pose", "cmd")  # one pass over the file
-    if run.tracks.ticks.size == 0:
+    if run.ticks.size == 0:
         raise LogError(f"{log.path}: no pose cells to plot")
     fig = plt.figure(figsize=(12, 6.2))
     grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.25), hspace=0.38, wspace=0.22)
@@ -44,7 +45,8 @@ def plot_run(log: McapLog, out: Path, tail_s: float = 5.0, at_s: float | None = 
     pursuit_distance(fig.add_subplot(grid[1, 1]), run)
     info = run.info
     name = run.scenario.name if run.scenario else "?"
-    fig.suptitle(f"{info.swarm}: {name}, seed {info.seed}, {run.tracks.guardians.size} guardians "
+    n_g = int(np.count_nonzero(run.body_kinds == "guardian"))
+    fig.suptitle(f"{info.swarm}: {name}, seed {info.seed}, {n_g} guardians "
                  f"({info.mode or 'unknown mode'})", fontsize=11)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -57,29 +59,30 @@ def plot_run(log: McapLog, out: Path, tail_s: float = 5.0, at_s: float | None = 
     return out
 
 
-def trajectories(ax, run: Run, tail_s: float, at_s: float | None = None) -> None:
+def trajectories(ax, run: RunData, tail_s: float, at_s: float | None = None) -> None:
     """Fig. 8a: positions at time at_s (default: the last tick) with tails of tail_s seconds."""
-    s, scenario = run.tracks, run.scenario
-    k = s.ticks.size - 1
+    t, pos, scenario = run.t, run.pos, run.scenario
+    guardians = np.flatnonzero(run.body_kinds == "guardian")  # the recorded guardians
+    k = t.size - 1
     if at_s is not None:
-        k = min(k, max(0, int(np.searchsorted(s.t, at_s))))
-    lo = int(np.searchsorted(s.t, s.t[k] - tail_s))
-    cmap = _guardian_colours(s.guardians.size)
-    for n, j in enumerate(s.guardians):
-        ax.plot(s.pos[lo:k + 1, j, 0], s.pos[lo:k + 1, j, 1], "-", lw=1.0, color=cmap[n],
+        k = min(k, max(0, int(np.searchsorted(t, at_s))))
+    lo = int(np.searchsorted(t, t[k] - tail_s))
+    cmap = _guardian_colours(guardians.size)
+    for n, j in enumerate(guardians):
+        ax.plot(pos[lo:k + 1, j, 0], pos[lo:k + 1, j, 1], "-", lw=1.0, color=cmap[n],
                 alpha=0.8)
-        ax.plot(*s.pos[k, j], "o", ms=5, color=cmap[n])
-        ax.annotate(str(int(s.ids[j])), s.pos[k, j], fontsize=7, xytext=(3, 3),
+        ax.plot(*pos[k, j], "o", ms=5, color=cmap[n])
+        ax.annotate(str(int(run.body_ids[j])), pos[k, j], fontsize=7, xytext=(3, 3),
                     textcoords="offset points")
     # the view: the guardians' tails (the swarm), not wherever the intruder has flown off to
-    g = s.pos[lo:k + 1][:, s.guardians].reshape(-1, 2)
+    g = pos[lo:k + 1][:, guardians].reshape(-1, 2)
     g = g[np.isfinite(g).all(axis=1)]
     reach = 1.0 if scenario is None else scenario.perception.rho_a
     half = max(float(np.max(np.abs(g))) if g.size else 0.0, reach) * 1.15
-    j = s.intruder
-    if j is not None:
-        ax.plot(s.pos[lo:k + 1, j, 0], s.pos[lo:k + 1, j, 1], "--", lw=1.2, color="crimson")
-        x, y = s.pos[k, j]
+    r_t = run.intruder_pos
+    if r_t is not None:
+        ax.plot(r_t[lo:k + 1, 0], r_t[lo:k + 1, 1], "--", lw=1.2, color="crimson")
+        x, y = r_t[k]
         if np.isfinite(x) and max(abs(x), abs(y)) <= half:
             ax.plot(x, y, "^", ms=7, color="crimson", label="intruder")
         elif np.isfinite(x):
@@ -94,16 +97,16 @@ def trajectories(ax, run: Run, tail_s: float, at_s: float | None = None) -> None
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"(a) positions at t = {s.t[k]:.1f} s, tails of the last {tail_s:g} s",
+    ax.set_title(f"(a) positions at t = {t[k]:.1f} s, tails of the last {tail_s:g} s",
                  fontsize=10)
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
 
 
-def speeds(ax, run: Run) -> None:
+def speeds(ax, run: RunData) -> None:
     """Fig. 8b: mean |v_r| and |v_t| over the guardians, with |h_des| on a second axis."""
-    t, h_des = run.tracks.t, run.commanded.h_des
-    v_r, v_t = speed_split(run.tracks)
+    t, h_des = run.t, run.h_des
+    v_r, v_t = run.speed_split()
     with np.errstate(all="ignore"):
         ax.plot(t, np.nanmean(np.abs(v_r), axis=1), lw=1.0, label="radial |v_r|")
         ax.plot(t, np.nanmean(np.abs(v_t), axis=1), lw=1.0, label="tangential |v_t|")
@@ -121,16 +124,15 @@ def speeds(ax, run: Run) -> None:
     ax.legend(loc="upper left", fontsize=8)
 
 
-def pursuit_distance(ax, run: Run) -> None:
+def pursuit_distance(ax, run: RunData) -> None:
     """Fig. 9: distance from each pursuer to its target during pursuit, rho_p and rho_a."""
-    s, scenario = run.tracks, run.scenario
-    intervals = pursuit_intervals(run)
+    scenario = run.scenario
+    intervals = run.pursuit_intervals()
     for iv in intervals:
-        g, tgt = s.column(iv["guardian"]), s.column(iv["target"])
-        if g is None or tgt is None:
+        if run.column(iv["guardian"]) is None or run.column(iv["target"]) is None:
             continue
         a, b = iv["start"], iv["end"]
-        ax.plot(s.t[a:b], s.distance(g, tgt)[a:b], lw=1.2,
+        ax.plot(run.t[a:b], run.distance(iv["guardian"], iv["target"])[a:b], lw=1.2,
                 label=f"guardian {iv['guardian']}")
     if scenario is not None:
         p = scenario.perception

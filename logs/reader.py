@@ -33,9 +33,9 @@ from mcap.opcode import Opcode
 from mcap.records import Channel as McapChannel
 from mcap.records import Header, Metadata, Schema
 
+import logs.layout as layout
 from agent.errors import LogError, WireError
 from agent.keys import Keys
-from logs import layout
 from logs.metadata import RunInfo, parse_run_metadata
 from logs.recorder import PART_METADATA, existing_parts, part_index
 

@@ -151,6 +151,9 @@ class Commanded:
     """(T, G) commanded target id, -1 for none"""
     h_des: np.ndarray
     """(T,) h_des in force (from the commands) [m^2/s], NaN where none"""
+    acc: np.ndarray
+    """(T, G, 2) commanded acceleration [m/s^2, world frame] (eq. 13, before the vehicle's
+    saturation), NaN without a command"""
 
 
 class Run:
@@ -259,8 +262,8 @@ class Run:
 
     @cached_property
     def commanded(self) -> Commanded:
-        """Phase, target and h_des of the commands, on the rows of `tracks`; the guardians are
-        those that sent commands and those the poses label as guardians."""
+        """Phase, target, acceleration and h_des of the commands, on the rows of `tracks`; the
+        guardians are those that sent commands and those the poses label as guardians."""
         tr = self.tracks
         cmds = [s.msg for s in self.samples("cmd")]
         row = {int(k): i for i, k in enumerate(tr.ticks)}
@@ -270,15 +273,17 @@ class Run:
         phase = np.full((tr.ticks.size, g_ids.size), -1, dtype=np.int64)
         target = np.full_like(phase, -1)
         h_des = np.full(tr.ticks.size, np.nan)
+        acc = np.full((tr.ticks.size, g_ids.size, 2), np.nan)
         for c in cmds:
             i = row.get(c.tick)
             if i is None:
                 continue
             phase[i, gcol[c.id]] = c.phase
+            acc[i, gcol[c.id]] = c.acc
             target[i, gcol[c.id]] = -1 if c.target is None else c.target
             if c.h_des is not None:
                 h_des[i] = c.h_des
-        return Commanded(g_ids, phase, target, h_des)
+        return Commanded(g_ids, phase, target, h_des, acc)
 
     @property
     def dt(self) -> float:

@@ -17,8 +17,12 @@ from logs.run import Run, Tracks
 
 def speeds(tr: Tracks) -> tuple[np.ndarray, np.ndarray]:
     """(T, G) radial and tangential speed of each guardian [m/s] (Fig. 8b)."""
-    r = tr.pos[:, tr.guardians]
-    v = tr.vel[:, tr.guardians]
+    return radial_tangential(tr.pos[:, tr.guardians], tr.vel[:, tr.guardians])
+
+
+def radial_tangential(r: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """v_r and v_t [m/s] of positions r [m] and velocities v [m/s], shape (..., 2) each
+    (Fig. 8b); NaN at O, where neither is defined."""
     n = np.sqrt(np.sum(r * r, axis=-1))
     n = np.where(n > 0, n, np.nan)
     v_r = np.sum(r * v, axis=-1) / n

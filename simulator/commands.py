@@ -12,6 +12,7 @@ from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from agent.progress import add_progress_args
     from agent.transport import add_transport_args
     from simulator.viewer import add_foxglove_arg
 
@@ -32,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--record", type=Path, default=None, metavar="PATH",
                    help="record every sample to this MCAP file")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    add_progress_args(p)
     p.add_argument("--swarm", default=None, help="swarm name (default: a fresh unique one)")
     p.add_argument("--port", type=int, default=None,
                    help="loopback port of the hosted router (default: a free one)")
@@ -173,10 +175,9 @@ def _common(p: argparse.ArgumentParser, *, trials: int, scenario: str) -> None:
                    help="write the result (with its full configuration and seed) here; '-' "
                    "for stdout")
     p.add_argument("--plot", type=Path, default=None, metavar="PNG", help="draw the figure")
-    bar = p.add_mutually_exclusive_group()
-    bar.add_argument("--progress", dest="progress", action="store_true", default=None,
-                     help="progress bar on stderr even when it is not a terminal")
-    bar.add_argument("--no-progress", dest="progress", action="store_false")
+    from agent.progress import add_progress_args
+
+    add_progress_args(p)
 
 
 def _floats(text: str) -> list[float]:

@@ -38,7 +38,10 @@ with. `--faults FILE` (`agent.faults`) is validated against the scenario before 
 starts and handed to the world and every agent; its schedule goes into the run metadata.
 
 The router session runs no Python callback: the launcher watches tokens and events through
-ring channels it drains.
+ring channels it drains. With a progress bar (`--progress`, or by default on a terminal without
+--json: `agent.progress`) the simulated seconds come from the agents' statuses it drains anyway
+(every `timing.status_every` ticks): nothing more is subscribed or published, and the bar is
+redrawn at most every `PROGRESS_S`.
 """
 
 from __future__ import annotations
@@ -60,8 +63,14 @@ from agent.config import Scenario, load_scenario, scenario_toml
 from agent.errors import RunError
 from agent.keys import Keys
 from agent.messages import DropCounter
+from agent.progress import bar as progress_bar
 from simulator.supervise import GRACE_S, Child, Tokens, kill_group, stop_all
 
+#: the shortest time between two redraws of the progress bar [s]
+PROGRESS_S = 0.1
+#: a progress bar of simulated seconds (tqdm's bar_format)
+SIM_S_BAR = ("{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:g} sim s "
+             "[{elapsed}<{remaining}{postfix}]")
 #: the counters of each agent's final status repeated per agent in the summary
 PER_AGENT = ("ticks", "published", "dropped", "out_of_range_samples", "cells_fetched",
              "resubscribes", "hidden_identities")
@@ -93,6 +102,9 @@ class RunOptions:
     """an existing secure profile directory (implies secure; needed with `connect`)"""
     faults: Path | None = None
     """a faults TOML file (agent.faults), handed to the world and the agents"""
+    progress: bool | None = False
+    """a bar of the simulated seconds on stderr (`agent.progress.bar`): True forces it, None
+    shows it only on a terminal, False (the API's default) never"""
     agent_program: tuple[str, ...] = ("-m", "agent")
     """what the agents run, after the Python interpreter (a profiler or a benchmark's variant
     can wrap `agent.__main__.main`); it gets the `python -m agent` arguments"""
@@ -149,6 +161,9 @@ class Launcher:
         self.statuses: dict[int, dict] = {}
         self.run_end: dict | None = None
         self.lost_seen: list[int] = []
+        self.last_tick = -1
+        """the newest tick any agent's status reported (the run's progress)"""
+        self._bar: Any = None
         self._tmp: tempfile.TemporaryDirectory | None = None
 
     # ---- Zenoh ------------------------------------------------------------------------------
@@ -190,12 +205,21 @@ class Launcher:
                 self.run_end = ev.data
             elif ev.kind == "agent_lost":
                 self.lost_seen.append(ev.data.get("guardian"))
-                print(f"mosquito run: t = {ev.t:.2f} s: agent {ev.data.get('guardian')} lost "
-                      f"({ev.data.get('reason')}), failsafe applied", file=self.log)
+                self._say(f"mosquito run: t = {ev.t:.2f} s: agent {ev.data.get('guardian')} "
+                          f"lost ({ev.data.get('reason')}), failsafe applied")
         while (s := self._status.try_recv()) is not None:
             st = DropCounter().decode_or_count("status", s.payload.to_bytes())
             if st is not None:
                 self.statuses[st.id] = st.counters
+                self.last_tick = max(self.last_tick, st.tick)
+
+    def _say(self, line: str) -> None:
+        """A line on the log; above the progress bar if one shows (tqdm.write keeps it whole)."""
+        write = getattr(self._bar, "write", None)
+        if write is None:
+            print(line, file=self.log, flush=True)
+        else:
+            write(line, file=self.log)
 
     def _wait_tokens(self, keys: list[str], what: str, timeout: float,
                      watch: list[Child]) -> None:
@@ -290,20 +314,36 @@ class Launcher:
         return self.finish(self._world_summary(world), startup_s)
 
     def _supervise(self, world: Child) -> None:
-        """Until run_end: report dead agents (the world handles them), fail on world/recorder."""
+        """Until run_end: report dead agents (the world handles them), fail on world/recorder;
+        advance the progress bar."""
         reported: set[str] = set()
-        while self.run_end is None and world.alive():
-            self._drain()
-            for child in self.children.values():
-                if child.name in reported or child.alive() or child is world:
-                    continue
-                reported.add(child.name)
-                if child.name == "recorder":
-                    raise RunError(f"the recorder exited (code {child.proc.returncode}):\n"
-                                   f"{child.stderr_tail()}")
-                print(f"mosquito run: {child.name} exited (code {child.proc.returncode})",
-                      file=self.log)
-            time.sleep(0.05)  # supervision period
+        timing = self.scenario.timing
+        with progress_bar(timing.duration_s, "run", "sim s", enabled=self.opts.progress,
+                          leave=False, bar_format=SIM_S_BAR) as bar:
+            self._bar, shown, since = bar, 0.0, (time.monotonic(), self.last_tick)
+            try:
+                while self.run_end is None and world.alive():
+                    self._drain()
+                    for child in self.children.values():
+                        if child.name in reported or child.alive() or child is world:
+                            continue
+                        reported.add(child.name)
+                        if child.name == "recorder":
+                            raise RunError(f"the recorder exited (code "
+                                           f"{child.proc.returncode}):\n{child.stderr_tail()}")
+                        self._say(f"mosquito run: {child.name} exited (code "
+                                  f"{child.proc.returncode})")
+                    now = time.monotonic()
+                    if now - shown >= PROGRESS_S:
+                        shown = now
+                        _advance(bar, self.last_tick * timing.dt, since, self.last_tick, now)
+                    time.sleep(0.05)  # supervision period
+                if self.run_end is not None:  # the last state, drawn once more
+                    _advance(bar, float(self.run_end.get("sim_time_s", bar.n)), since,
+                             int(self.run_end.get("ticks", self.last_tick)), time.monotonic(),
+                             redraw=True)
+            finally:
+                self._bar = None
 
     def _world_summary(self, world: Child) -> dict:
         try:
@@ -414,6 +454,20 @@ class Launcher:
             self._tmp.cleanup()
 
 
+def _advance(bar: Any, sim_s: float, since: tuple[float, int], tick: int, now: float,
+             redraw: bool = False) -> None:
+    """Show `sim_s` simulated seconds done, and the ticks per second since `since` (a
+    (monotonic time, tick) pair); tqdm redraws on an update at most every 0.1 s, `redraw`
+    at once."""
+    t0, k0 = since
+    rate = f"{(tick - k0) / (now - t0):.0f} ticks/s" if now > t0 and tick > k0 else ""
+    bar.set_postfix_str(rate, refresh=False)
+    if sim_s > bar.n:
+        bar.update(sim_s - bar.n)
+    if redraw:
+        bar.set_postfix_str(rate)
+
+
 def run(opts: RunOptions, log: TextIO | None = None) -> dict[str, Any]:
     """Run one swarm; the summary dict (``interrupted: true`` and ``signal`` after Ctrl-C or
     SIGTERM during the run).
@@ -489,7 +543,8 @@ def run_command(args: argparse.Namespace) -> int:
                       swarm=args.swarm, port=args.port, connect=args.connect,
                       listen=args.listen, zenoh_config=args.zenoh_config, logs=args.logs,
                       foxglove=args.foxglove, secure=args.secure, credentials=args.credentials,
-                      faults=args.faults)
+                      faults=args.faults,
+                      progress=False if args.json and args.progress is None else args.progress)
     summary = run(opts)
     if args.json:
         print(json.dumps(summary), flush=True)

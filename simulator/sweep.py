@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import sys
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -207,12 +206,9 @@ def run_task(task: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 
 def _progress(total: int, desc: str, enabled: bool | None):
-    from agent.extras import require
+    from agent.progress import bar
 
-    tqdm = require("tqdm", "plot").tqdm
-    enabled = sys.stderr.isatty() if enabled is None else enabled
-    return tqdm(total=total, desc=desc, unit="trial", file=sys.stderr, disable=not enabled,
-                dynamic_ncols=True, smoothing=0.1)
+    return bar(total, desc, "trial", enabled=enabled)
 
 
 def _execute(tasks: list[dict[str, Any]], workers: int | None, dask: str | None,

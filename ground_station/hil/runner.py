@@ -22,6 +22,11 @@ announces each fault as an `event/fault` at its mission time and injects nothing
 fake Motive and the fake Arduinos (`--swarm S --connect EP`, following those announcements
 through `inject.FaultFollower`) inject at the source, and each fake Arduino prints every frame it
 decodes (`--print`): what each vehicle got, for the logs.
+
+A progress bar (`--progress`, or by default on a terminal without --json: `agent.progress`)
+shows the mission's seconds: the station's clock (mocap time) since its run_start event, read
+from two ring channels declared only for the bar and polled at most every
+`simulator.launcher.PROGRESS_S`.
 """
 
 from __future__ import annotations
@@ -39,6 +44,9 @@ from typing import Any
 from agent.config import load_scenario, scenario_toml, toml_text
 from agent.errors import RunError
 from agent.keys import Keys
+from agent.progress import bar as progress_bar
+from agent.progress import wanted
+from simulator.launcher import PROGRESS_S, SIM_S_BAR
 from simulator.supervise import Child, Tokens, stop_all, wait_until
 
 STARTUP_S = 60.0
@@ -64,6 +72,54 @@ def _free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+class MissionBar:
+    """The mission's seconds on a progress bar (see the module docstring): `poll()` it while
+    waiting; it declares its two subscribers only if the bar shows, and reads them at most every
+    PROGRESS_S."""
+
+    def __init__(self, session, keys: Keys, duration_s: float, enabled: bool | None) -> None:
+        self.bar = progress_bar(duration_s, "hil", "sim s", enabled=enabled, leave=False,
+                                bar_format=SIM_S_BAR)
+        self.total = duration_s
+        self.t0: float | None = None
+        """the mission's start [s, mocap time], from the station's run_start event"""
+        self._subs: tuple = ()
+        self._shown = 0.0
+        if wanted(enabled):
+            import zenoh
+
+            ring = zenoh.handlers.RingChannel
+            self._subs = (session.declare_subscriber(keys.clock(), ring(1)),  # the newest only
+                          session.declare_subscriber(keys.event("run_start"), ring(4)))
+            self.bar.set_postfix_str("take-off")
+
+    def poll(self) -> None:
+        now = time.monotonic()
+        if not self._subs or now - self._shown < PROGRESS_S:
+            return
+        self._shown = now
+        from agent.messages import DropCounter
+
+        clock, events = self._subs
+        while (s := events.try_recv()) is not None:
+            ev = DropCounter().decode_or_count("event", s.payload.to_bytes())
+            if ev is not None:
+                self.t0 = float(ev.data.get("t0", ev.t))
+        s = clock.try_recv()
+        c = None if s is None else DropCounter().decode_or_count("clock", s.payload.to_bytes())
+        if c is not None and self.t0 is not None:
+            mission_s = min(c.t - self.t0, self.total)
+            self.bar.set_postfix_str("mission" if mission_s < self.total else "landing",
+                                     refresh=False)
+            self.bar.update(max(0.0, mission_s - self.bar.n))
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        self._subs = ()
+        self.bar.close()
 
 
 class Hil:
@@ -100,9 +156,15 @@ class Hil:
         self.children.append(child)
         return child
 
-    def _wait(self, what: str, done, watch: list[Child], timeout: float = STARTUP_S):
-        """`done()`'s value once truthy (RunError if a watched child exits first)."""
-        return wait_until(done, what, timeout, watch, poll=self.tokens.drain, prefix="hil: ")
+    def _wait(self, what: str, done, watch: list[Child], timeout: float = STARTUP_S,
+              also=None):
+        """`done()`'s value once truthy (RunError if a watched child exits first); `also()`
+        is polled with the tokens."""
+        def poll() -> None:
+            self.tokens.drain()
+            if also is not None:
+                also()
+        return wait_until(done, what, timeout, watch, poll=poll, prefix="hil: ")
 
     def _record(self, path: Path, scenario_file: Path) -> Child:
         """Start `logs.recorder` on the swarm and wait for its token."""
@@ -187,8 +249,15 @@ class Hil:
               f"{startup_s:.1f} s; flying {s.timing.duration_s:g} s of {s.name} (swarm "
               f"{self.swarm})", file=self.log, flush=True)
         limit = 30.0 + s.timing.duration_s + 30.0  # takeoff, mission, landing
-        self._wait("the ground station to land and exit", lambda: not gs.alive(),
-                   [plant, *boards], timeout=limit)
+        progress = getattr(a, "progress", False)  # an API caller's Namespace may lack it
+        if progress is None and getattr(a, "json", False):
+            progress = False
+        mission = MissionBar(self.session, self.keys, s.timing.duration_s, progress)
+        try:
+            self._wait("the ground station to land and exit", lambda: not gs.alive(),
+                       [plant, *boards], timeout=limit, also=mission.poll)
+        finally:
+            mission.close()
         summary = (gs.json_lines() or [{}])[-1]
         if not summary:
             raise RunError(f"hil: the ground station printed no summary:\n{gs.stderr_tail()}")

@@ -20,7 +20,8 @@ and compared as float64 bits; the fields left out, and why, are listed in docs/l
    that does not re-integrate) is counted apart, so one bad sample is reported once.
 
 A real-time run is checked for 1, 2 and its initial state: there the world used the latest
-command it had, which the log records only by arrival time. Nothing here reads a clock.
+command it had, which the log records only by arrival time. Nothing here reads a clock (but the
+progress bar's, `agent.progress`: the messages of each part counted when the part is done).
 
 The parts live in `logs.verify.frames` (1), `logs.verify.agents` (2), `logs.verify.world` (3)
 and here (4, and `verify`, which runs them all); `logs.verify.index` indexes the recorded run
@@ -37,6 +38,8 @@ from collections import defaultdict
 from typing import Any
 
 from agent.errors import LogError
+from agent.progress import bar as progress_bar
+from agent.progress import wanted
 from logs.console import emit, warn
 from logs.metadata import version_warnings
 from logs.reader import McapLog, open_log
@@ -54,6 +57,9 @@ MAX_REPORTED = 20
 #: the wire topics verify decodes
 VERIFIED = ("pose", "clock", "cmd", "status", "param", "event")
 _KINDS = {"pose": 0, "clock": 1, "event": 2, "command": 3, "status": 4}
+#: the topics checked by the frames (1) and by the agents (2), for the progress bar
+_FRAME_TOPICS, _AGENT_TOPICS = ("pose", "clock", "event"), ("cmd", "status", "param")
+_BAR = "{desc}: {percentage:3.0f}%|{bar}| {n}/{total} msg [{elapsed}<{remaining}{postfix}]"
 
 
 def _run_facts(run: Run) -> tuple[Any, int | None, str | None, list[str]]:
@@ -114,7 +120,13 @@ def _first_tick(run: Run) -> int:
     return min(ticks, default=0)
 
 
-def _checks(run: Run, scenario, seed: int | None, mode: str | None, jobs: int
+def _done(bar: Any, run: Run, topics: tuple[str, ...], next_part: str) -> None:
+    """Count the messages of `topics` as checked; name the part that runs now (and redraw)."""
+    bar.update(sum(len(run.samples(t)) for t in topics))
+    bar.set_postfix_str(next_part)
+
+
+def _checks(run: Run, scenario, seed: int | None, mode: str | None, jobs: int, bar: Any
             ) -> tuple[dict, list[dict], dict | None]:
     """Parts 1 to 3: the frames, the agents and (lockstep, with a seed) the world.
 
@@ -126,6 +138,8 @@ def _checks(run: Run, scenario, seed: int | None, mode: str | None, jobs: int
     with AgentChecks(run, scenario, jobs) as pending:
         frames = check_frames(run, scenario, seed, mode)
         guess, failed = None, None
+        _done(bar, run, _FRAME_TOPICS, "agents" + (", world" if pending.parallel and lockstep
+                                                   else ""))
         if pending.parallel and lockstep:
             try:
                 guess = check_world(run, scenario, int(seed), {})
@@ -134,26 +148,36 @@ def _checks(run: Run, scenario, seed: int | None, mode: str | None, jobs: int
         agents = pending.results()
     recomputed = {k: v for a in agents for k, v in a["recomputed"].items()}
     if not lockstep:
+        _done(bar, run, _AGENT_TOPICS, "done")
         return frames, agents, None
     if pending.parallel and not recomputed:
+        _done(bar, run, _AGENT_TOPICS, "done")
         if failed is not None:
             raise failed
         return frames, agents, guess
+    _done(bar, run, _AGENT_TOPICS, "world")
     return frames, agents, check_world(run, scenario, int(seed), recomputed)
 
 
-def verify(log: McapLog, jobs: int = 1) -> dict[str, Any]:
+def verify(log: McapLog, jobs: int = 1, progress: bool | None = False) -> dict[str, Any]:
     """The verification report (see the module docstring); report["ok"] is the verdict.
 
     jobs: worker processes for the agents; 0 = one per core (up to 4) for a log of more than
-    5,000 commands, else 1."""
-    with collector_paused():  # the decoded run is ~10^6 objects and verify makes no cycles
-        return _verify(log, jobs)
+    5,000 commands, else 1. progress: a bar on stderr of the messages checked, by part
+    (`agent.progress.bar`: None = only on a terminal)."""
+    with collector_paused(), progress_bar(None, "verify", "msg", enabled=progress,
+                                          leave=False) as bar:
+        # the decoded run is ~10^6 objects and verify makes no cycles: no cyclic GC
+        return _verify(log, jobs, bar)
 
 
-def _verify(log: McapLog, jobs: int) -> dict[str, Any]:
+def _verify(log: McapLog, jobs: int, bar: Any) -> dict[str, Any]:
     run = Run(log)
+    bar.set_postfix_str("decoding")
     run.load(*VERIFIED)  # one pass over the file
+    bar.total = sum(len(run.samples(t)) for t in VERIFIED)  # known now: a bar with a percentage
+    bar.bar_format = _BAR
+    bar.set_postfix_str("frames")
     part = log.metadata.get(PART_METADATA)
     if part is not None and _first_tick(run) > 0:  # a later part of a split recording, alone
         raise LogError(
@@ -167,7 +191,7 @@ def _verify(log: McapLog, jobs: int) -> dict[str, Any]:
     if jobs <= 0:
         jobs = min(4, cores) if len(run.samples("cmd")) > 5000 else 1
     jobs = max(1, min(jobs, cores))
-    frames, agents, world = _checks(run, scenario, seed, mode, jobs)
+    frames, agents, world = _checks(run, scenario, seed, mode, jobs, bar)
     agent_mismatches = [m for a in agents for m in a["mismatches"]]
     report: dict[str, Any] = {
         "path": str(log.path),
@@ -242,7 +266,7 @@ def verify_command(args: argparse.Namespace) -> int:
     could be checked."""
     log = open_log(args.path)
     warn(log.warnings)
-    report = verify(log, jobs=args.jobs)
+    report = verify(log, jobs=args.jobs, progress=wanted(args.progress, json=args.json))
     warn(report["warnings"])
     emit(json.dumps(report, indent=1) if args.json else format_report(report))
     return 0 if report["ok"] else 1
