@@ -19,7 +19,7 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -100,13 +100,10 @@ def assembler_for(run: Run) -> FrameAssembler:
     return FrameAssembler(h_des=run.scenario.gains.h_des if run.scenario is not None else None)
 
 
-def frames_and_notes(run: Run, asm: FrameAssembler | None = None,
-                     on_message: Callable[[], None] | None = None) -> Iterator[Frame | Note]:
+def frames_and_notes(run: Run, asm: FrameAssembler | None = None) -> Iterator[Frame | Note]:
     """Every frame and note of a run, in log-time order of completion."""
     asm = asm or assembler_for(run)
     for log_time, msg in samples(run):
-        if on_message is not None:
-            on_message()
         yield from asm.feed(log_time, msg)
     yield from asm.flush()
 

@@ -64,6 +64,7 @@ from agent.errors import RunError
 from agent.keys import Keys
 from agent.messages import DropCounter
 from agent.progress import bar as progress_bar
+from agent.progress import wanted
 from simulator.supervise import GRACE_S, Child, Tokens, kill_group, stop_all
 
 #: the shortest time between two redraws of the progress bar [s]
@@ -544,7 +545,7 @@ def run_command(args: argparse.Namespace) -> int:
                       listen=args.listen, zenoh_config=args.zenoh_config, logs=args.logs,
                       foxglove=args.foxglove, secure=args.secure, credentials=args.credentials,
                       faults=args.faults,
-                      progress=False if args.json and args.progress is None else args.progress)
+                      progress=wanted(args.progress, json=args.json))
     summary = run(opts)
     if args.json:
         print(json.dumps(summary), flush=True)

@@ -249,9 +249,8 @@ class Hil:
               f"{startup_s:.1f} s; flying {s.timing.duration_s:g} s of {s.name} (swarm "
               f"{self.swarm})", file=self.log, flush=True)
         limit = 30.0 + s.timing.duration_s + 30.0  # takeoff, mission, landing
-        progress = getattr(a, "progress", False)  # an API caller's Namespace may lack it
-        if progress is None and getattr(a, "json", False):
-            progress = False
+        # an API caller's Namespace may lack the flags: no bar then
+        progress = wanted(getattr(a, "progress", False), json=getattr(a, "json", False))
         mission = MissionBar(self.session, self.keys, s.timing.duration_s, progress)
         try:
             self._wait("the ground station to land and exit", lambda: not gs.alive(),
