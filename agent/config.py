@@ -22,11 +22,16 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, get_args, get_origin, get_type_hints
+from typing import Any, get_type_hints
 
 from agent.errors import ConfigError
+from agent.typed import _coerce, build_dataclass
+
+_build = build_dataclass  # also agent.config.build_dataclass, for the vehicles file
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
+#: guardians are body ids 0..N-1 and intruders from agent.messages.INTRUDER_ID = 1000 on
+MAX_GUARDIANS = 999
 
 
 class Formation(enum.StrEnum):
@@ -50,6 +55,14 @@ class Aim(enum.StrEnum):
 
     ORIGIN = "origin"  # through the protected point O (offset by `miss_distance`)
     GUARDIAN = "guardian"  # through guardian `aim_guardian`'s position at t = 0 (Prop. 1's case)
+
+
+class Assignment(enum.StrEnum):
+    """How a guardian picks its target among the intruders it has identified (docs/strategies.md).
+    """
+
+    NONE = "none"  # the nearest identified intruder within rho_p (the paper's rule)
+    NEARER = "nearer"  # ... that no perceived teammate is nearer to (perception only)
 
 
 @dataclass(frozen=True)
@@ -76,6 +89,8 @@ class PerceptionConfig:
     """awareness range: position and velocity are perceived within rho_a [m]"""
     cell_margin: float = 1.25
     """pose cells are cell_margin * sense range wide (>= 1, see `Scenario.cell_size`)"""
+    assignment: Assignment = Assignment.NONE
+    """how a guardian chooses among several identified intruders (docs/strategies.md)"""
 
     @property
     def alpha(self) -> float:
@@ -127,11 +142,18 @@ class SwarmConfig:
     spin: Spin = Spin.RANDOM
     ring_radius: float = 1.0
     """static and random formations: radius of the ring or disk [m]"""
+    law: str = "paper"
+    """the swarming law: "paper" (eq. 13's bracket) or a plug-in of the group mosquito.laws"""
+    law_params: dict[str, Any] = field(default_factory=dict)
+    """the law's parameters (its own table; `mosquito strategies` lists them)"""
 
 
 @dataclass(frozen=True)
 class IntruderConfig:
-    """The intruder: constant velocity on a straight line (Section II)."""
+    """An intruder table: its strategy, speed, limits and where the seed places it.
+
+    The paper's intruder (Section II) is `strategy = "straight"`: constant velocity on a straight
+    line. `count` copies of the table fly, each with its own draws (heading, arrival)."""
 
     v_t: float | None = None
     """speed v_T [m/s]; give this or `gamma`"""
@@ -147,6 +169,16 @@ class IntruderConfig:
     arrival_s: float | None = None
     """time at which it passes the aim point [s]; None: uniform in arrival_window_s"""
     arrival_window_s: tuple[float, float] = (2.0, 4.0)
+    strategy: str = "straight"
+    """an intruder strategy (`agent.intruders`, or a plug-in of the group mosquito.intruders)"""
+    params: dict[str, Any] = field(default_factory=dict)
+    """the strategy's parameters (its own table; `mosquito strategies` lists them)"""
+    count: int = 1
+    """how many intruders this table makes, each with its own draws"""
+    u_max: float | None = None
+    """its acceleration bound [m/s^2]; None: the guardians' vehicle.u_max"""
+    sense_range: float | None = None
+    """how far it senses guardians (reactive strategies) [m]; None: perception.rho_a"""
 
 
 class TimeMode(enum.StrEnum):
@@ -182,6 +214,20 @@ class Scenario:
     intruder: IntruderConfig = field(default_factory=IntruderConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
     seed: int = 0
+    more_intruders: tuple[IntruderConfig, ...] = ()
+    """the `[[intruder]]` tables after the first (TOML: `intruder` is then an array of tables)"""
+
+    @property
+    def intruders(self) -> tuple[IntruderConfig, ...]:
+        """Every intruder table, the first one first (each makes `count` intruders)."""
+        return (self.intruder, *self.more_intruders)
+
+    def speed_of(self, intruder: IntruderConfig) -> float:
+        """An intruder table's speed [m/s], given or from its Gamma through eq. (2)."""
+        if intruder.v_t is not None:
+            return intruder.v_t
+        p = self.perception
+        return math.sqrt(2.0 * self.vehicle.u_max * (p.rho_a + p.rho_p) / intruder.gamma)
 
     # ---- derived quantities -------------------------------------------------------------
     @property
@@ -191,11 +237,8 @@ class Scenario:
 
     @property
     def v_t(self) -> float:
-        """Intruder speed [m/s], given or from Gamma through eq. (2)."""
-        if self.intruder.v_t is not None:
-            return self.intruder.v_t
-        p = self.perception
-        return math.sqrt(2.0 * self.vehicle.u_max * (p.rho_a + p.rho_p) / self.intruder.gamma)
+        """The (first) intruder's speed [m/s], given or from Gamma through eq. (2)."""
+        return self.speed_of(self.intruder)
 
     @property
     def gamma(self) -> float:
@@ -224,8 +267,19 @@ class Scenario:
         return int(round(self.timing.duration_s / self.timing.dt))
 
     def to_dict(self) -> dict[str, Any]:
-        """A plain dict (TOML/msgpack/JSON-safe) that `scenario_from_dict` reads back."""
-        return _plain(dataclasses.asdict(self))
+        """A plain dict (TOML/msgpack/JSON-safe) that `scenario_from_dict` reads back: with one
+        intruder table `intruder` is a table, with several an array of tables (empty strategy
+        params are left out)."""
+        d = _plain(dataclasses.asdict(self))
+        if not d["swarm"].get("law_params"):
+            d["swarm"].pop("law_params", None)
+        more = d.pop("more_intruders")
+        for table in (d["intruder"], *more):
+            if not table.get("params"):
+                table.pop("params", None)
+        if more:
+            d["intruder"] = [d["intruder"], *more]
+        return d
 
 
 # ---- loading and validation ------------------------------------------------------------------
@@ -327,6 +381,14 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     for required in ("vehicle", "perception", "gains", "swarm"):
         if required not in data:
             raise ConfigError(f"missing section [{required}]")
+    tables = data.get("intruder", {})
+    more: tuple[IntruderConfig, ...] = ()
+    if isinstance(tables, list):  # [[intruder]]: an array of tables
+        if not tables:
+            raise ConfigError("[[intruder]] is an empty array: give at least one table")
+        data["intruder"] = tables[0]
+        more = tuple(_build(IntruderConfig, t, f"intruder[{k}]")
+                     for k, t in enumerate(tables[1:], start=1))
     parts = {name: _build(cls, data.get(name, {}), name) for name, cls in _SECTIONS.items()}
     name = data.get("name", "scenario")
     if not isinstance(name, str):
@@ -334,14 +396,14 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     seed = data.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"seed = {seed!r} must be a non-negative integer")
-    scenario = Scenario(name=name, seed=seed, **parts)
+    scenario = Scenario(name=name, seed=seed, more_intruders=more, **parts)
     validate(scenario)
     return scenario
 
 
 def validate(s: Scenario) -> None:
     """Check the rules between fields; raise `ConfigError` naming the field, value and rule."""
-    v, p, g, w, i, t = s.vehicle, s.perception, s.gains, s.swarm, s.intruder, s.timing
+    v, p, g, w, t = s.vehicle, s.perception, s.gains, s.swarm, s.timing
     _positive("vehicle.u_max", v.u_max)
     _non_negative("vehicle.delay_s", v.delay_s)
     _non_negative("vehicle.lag_s", v.lag_s)
@@ -377,6 +439,9 @@ def validate(s: Scenario) -> None:
         raise ConfigError(f"gains.rho_avoid = {g.rho_avoid} must be > 0 when gains.k_avoid > 0")
     if w.n < 1:
         raise ConfigError(f"swarm.n = {w.n} must be at least 1")
+    if w.n > MAX_GUARDIANS:
+        raise ConfigError(f"swarm.n = {w.n}: at most {MAX_GUARDIANS} guardians (body ids from "
+                          f"{MAX_GUARDIANS + 1} on are the intruders')")
     if w.formation is Formation.ORBIT:
         by_rv = w.r_min is not None and w.v_max is not None
         by_eo = w.eps is not None and w.omega is not None
@@ -400,29 +465,13 @@ def validate(s: Scenario) -> None:
             if not 0.0 <= w.omega <= 1.0:
                 raise ConfigError(f"swarm.omega = {w.omega} must be in [0, 1] (eq. 12)")
     _positive("swarm.ring_radius", w.ring_radius)
-    if (i.v_t is None) == (i.gamma is None):
-        raise ConfigError(
-            f"[intruder] needs exactly one of v_t and gamma (got v_t={i.v_t}, gamma={i.gamma})"
-        )
-    if i.v_t is not None:
-        _positive("intruder.v_t", i.v_t)
-    if i.gamma is not None:
-        _positive("intruder.gamma", i.gamma)
-    if i.heading_deg is not None:
-        _finite("intruder.heading_deg", i.heading_deg)
-    if i.aim is Aim.GUARDIAN and not 0 <= i.aim_guardian < w.n:
-        raise ConfigError(
-            f"intruder.aim_guardian = {i.aim_guardian} is not a guardian id 0..{w.n - 1}"
-        )
-    _finite("intruder.miss_distance", i.miss_distance)
-    if i.arrival_s is not None:
-        _non_negative("intruder.arrival_s", i.arrival_s)
-    lo, hi = i.arrival_window_s
-    _non_negative("intruder.arrival_window_s", lo)
-    if hi < lo:
-        raise ConfigError(
-            f"intruder.arrival_window_s = {list(i.arrival_window_s)} must be [lo, hi], lo <= hi"
-        )
+    for k, table in enumerate(s.intruders):
+        _validate_intruder(table, "intruder" if len(s.intruders) == 1 else f"intruder[{k}]", w)
+    from agent import laws  # the plug-ins and their parameters
+    from agent.intruders import intruder_specs
+
+    intruder_specs(s)
+    laws.resolve(s)
     _positive("timing.dt", t.dt)
     _positive("timing.duration_s", t.duration_s)
     if t.duration_s < t.dt:
@@ -433,6 +482,38 @@ def validate(s: Scenario) -> None:
     _positive("timing.agent_timeout_s", t.agent_timeout_s)
     if t.status_every < 1:
         raise ConfigError(f"timing.status_every = {t.status_every} must be at least 1")
+
+
+def _validate_intruder(i: IntruderConfig, where: str, w: SwarmConfig) -> None:
+    if (i.v_t is None) == (i.gamma is None):
+        raise ConfigError(
+            f"[{where}] needs exactly one of v_t and gamma (got v_t={i.v_t}, gamma={i.gamma})"
+        )
+    if i.v_t is not None:
+        _positive(f"{where}.v_t", i.v_t)
+    if i.gamma is not None:
+        _positive(f"{where}.gamma", i.gamma)
+    if i.heading_deg is not None:
+        _finite(f"{where}.heading_deg", i.heading_deg)
+    if i.aim is Aim.GUARDIAN and not 0 <= i.aim_guardian < w.n:
+        raise ConfigError(
+            f"{where}.aim_guardian = {i.aim_guardian} is not a guardian id 0..{w.n - 1}"
+        )
+    _finite(f"{where}.miss_distance", i.miss_distance)
+    if i.arrival_s is not None:
+        _non_negative(f"{where}.arrival_s", i.arrival_s)
+    lo, hi = i.arrival_window_s
+    _non_negative(f"{where}.arrival_window_s", lo)
+    if hi < lo:
+        raise ConfigError(
+            f"{where}.arrival_window_s = {list(i.arrival_window_s)} must be [lo, hi], lo <= hi"
+        )
+    if i.count < 1:
+        raise ConfigError(f"{where}.count = {i.count} must be at least 1")
+    if i.u_max is not None:
+        _positive(f"{where}.u_max", i.u_max)
+    if i.sense_range is not None:
+        _non_negative(f"{where}.sense_range", i.sense_range)
 
 
 # ---- helpers ---------------------------------------------------------------------------------
@@ -451,81 +532,6 @@ def _positive(name: str, value: float, allow_inf: bool = False) -> None:
 def _non_negative(name: str, value: float) -> None:
     if not math.isfinite(value) or value < 0:
         raise ConfigError(f"{name} = {value} must be a finite number >= 0")
-
-
-def build_dataclass(cls: type, raw: Any, where: str) -> Any:
-    """A frozen dataclass from a TOML table, every value type-checked (nested dataclasses,
-    enums, optionals and tuples included). The one typed loader of the project: scenarios here,
-    the ground station's vehicles file too. Raises ConfigError naming `where.field`."""
-    if not isinstance(raw, Mapping):
-        raise ConfigError(f"[{where}] must be a table, got {raw!r}")
-    hints = get_type_hints(cls)
-    names = {f.name for f in fields(cls)}
-    unknown = sorted(set(raw) - names)
-    if unknown:
-        raise ConfigError(
-            f"unknown key(s) {', '.join(f'{where}.{k}' for k in unknown)}: "
-            f"[{where}] allows {', '.join(sorted(names))}"
-        )
-    kwargs = {}
-    for f in fields(cls):
-        if f.name not in raw:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ConfigError(f"missing {where}.{f.name}")
-            continue
-        kwargs[f.name] = _coerce(f"{where}.{f.name}", hints[f.name], raw[f.name])
-    return cls(**kwargs)
-
-
-_build = build_dataclass
-
-
-def _coerce(name: str, hint: Any, value: Any) -> Any:
-    origin, args = get_origin(hint), get_args(hint)
-    if args and type(None) in args:  # Optional[X]
-        if value is None:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _coerce(name, inner[0], value)
-    if dataclasses.is_dataclass(hint):
-        return build_dataclass(hint, value, name)
-    if isinstance(hint, type) and issubclass(hint, enum.Enum):
-        try:
-            return hint(value)
-        except ValueError:
-            allowed = ", ".join(repr(m.value) for m in hint)
-            raise ConfigError(f"{name} = {value!r} must be one of {allowed}") from None
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{name} = {value!r} must be true or false")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{name} = {value!r} must be an integer")
-        return value
-    if hint is float:
-        if isinstance(value, str) and value.lower() in ("inf", "+inf", "infinity"):
-            return math.inf
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{name} = {value!r} must be a number")
-        value = float(value)
-        if math.isnan(value):
-            raise ConfigError(f"{name} = nan must be a number, not NaN")
-        return value
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{name} = {value!r} must be a string")
-        return value
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{name} = {value!r} must be a list")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(f"{name}[{k}]", args[0], v) for k, v in enumerate(value))
-        if len(value) != len(args):
-            raise ConfigError(f"{name} = {value!r} must be a list of {len(args)} values")
-        pairs = enumerate(zip(args, value, strict=True))
-        return tuple(_coerce(f"{name}[{k}]", a, v) for k, (a, v) in pairs)
-    raise ConfigError(f"{name}: unsupported type {hint!r}")  # pragma: no cover
 
 
 def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:

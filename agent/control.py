@@ -13,10 +13,13 @@ the pursuer; u_max the acceleration bound of (A3).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from agent import laws
 from agent.config import Formation, Scenario
+from agent.laws import Neighbours, SwarmLaw
 
 #: |r|^2 is floored at this value [m^2] where a law divides by it (eq. 14, eq. 16 at r = 0)
 R2_FLOOR = 1e-12
@@ -167,12 +170,17 @@ class LawParams:
     rho_avoid: float
     swarm_terms: bool
     """False for a static formation: the swarming terms of eq. (13) are off (hold at rest)"""
+    law: SwarmLaw | None = None
+    """a plug-in swarming law (`agent.laws`) in place of eq. (13)'s bracket; None: the paper's"""
+    law_args: Any = None
+    """its parameters"""
 
 
 def law_params(scenario: Scenario, h_des: float | None = ...) -> LawParams:
     """LawParams of a scenario; `h_des` overrides the configured value (live parameter)."""
     g = scenario.gains
     h = g.h_des if h_des is ... else h_des
+    plug, plug_args = laws.resolve(scenario)
     u_c = g.u_center if g.u_center is not None else scenario.vehicle.u_max
     if h is not None:
         u_c = u_c + g.u_center_per_h * abs(h)  # Section IV-B: u_max = 1 + 0.6 |h_des|
@@ -188,6 +196,8 @@ def law_params(scenario: Scenario, h_des: float | None = ...) -> LawParams:
         k_avoid=g.k_avoid,
         rho_avoid=g.rho_avoid,
         swarm_terms=scenario.swarm.formation is not Formation.STATIC,
+        law=plug,
+        law_args=plug_args,
     )
 
 
@@ -215,7 +225,11 @@ def guardian_accel(
     v = np.asarray(v, dtype=float)
     lam = np.asarray(lam, dtype=float)[..., None]
     swarm = np.zeros(np.broadcast_shapes(r.shape, v.shape))
-    if p.swarm_terms:
+    if p.swarm_terms and p.law is not None:  # a plug-in swarming law (agent.laws)
+        nb = (Neighbours(r_nb, v_nb, nb_mask) if p.law.neighbours and r_nb is not None
+              else None)
+        swarm = swarm + p.law.accel(r, v, nb, p, p.law_args)
+    elif p.swarm_terms:
         swarm = swarm + central_force(r, p.k_center, p.u_center)  # eq. (9)
         if p.k_damp > 0:
             swarm = swarm + damp_force(r, v, p.k_damp, p.r_max)  # eq. (15)

@@ -83,7 +83,7 @@ def decide(
     v = bodies.vel[me[0]]
     p = scenario.perception
     seen = perceive(gid, r, bodies.ids, bodies.kinds, bodies.pos, bodies.vel, state.known,
-                    state.target, p.rho_p, p.rho_a, scenario.sense_range)
+                    state.target, p.rho_p, p.rho_a, scenario.sense_range, p.assignment)
     pursuing = seen.target is not None
     if pursuing:
         k = int(np.flatnonzero(seen.ids == seen.target)[0])

@@ -51,6 +51,21 @@ def update_identity(
     return (dist <= rho_a) & (np.asarray(known, dtype=bool) | (dist <= rho_p))
 
 
+def yielded(d_self: np.ndarray, d_team: np.ndarray, team: np.ndarray, self_id: np.ndarray,
+            team_ids: np.ndarray) -> np.ndarray:
+    """The "nearer" assignment rule: (..., K) True where some teammate this guardian perceives
+    is nearer to intruder k than it is (on a tie, the lower id), so it leaves k to them.
+
+    d_self: (..., K) its distances to the intruders; d_team: (..., M, K) each perceived body's
+    distance to each intruder; team: (..., M) which of those bodies are teammates it perceives;
+    self_id (...) and team_ids (..., M) break ties. Perception only: every input is a position
+    within its sense range (A1), nothing is sent."""
+    d_self = np.asarray(d_self, dtype=float)[..., None, :]
+    ids = np.asarray(team_ids)[..., :, None] < np.asarray(self_id)[..., None, None]
+    nearer = (d_team < d_self) | ((d_team == d_self) & ids)
+    return np.any(nearer & np.asarray(team, dtype=bool)[..., :, None], axis=-2)
+
+
 @dataclass(frozen=True)
 class Percept:
     """What one guardian's controller is allowed to see at one tick."""
@@ -81,6 +96,7 @@ def perceive(
     rho_p: float,
     rho_a: float,
     sense_range: float,
+    assignment: str = "none",
 ) -> Percept:
     """Apply (A1) and (A2) to the bodies a guardian received for one tick.
 
@@ -88,7 +104,9 @@ def perceive(
     mocap labels them); `self_id` is excluded. Bodies farther than `sense_range` (rho_a, or
     rho_avoid where collision avoidance reaches farther) are not perceived at all. The target is
     kept while it stays within rho_a; otherwise the nearest identified intruder within rho_p
-    becomes the target (pursuit starts at rho_p).
+    becomes the target (pursuit starts at rho_p). With `assignment = "nearer"` an intruder
+    that a perceived teammate is nearer to is not taken up (`yielded`); a pursuit under way is
+    kept all the same. One guardian pursues one target at a time.
     """
     ids = np.asarray(ids, dtype=np.int64)
     pos = np.asarray(pos, dtype=float).reshape(-1, 2)
@@ -106,9 +124,17 @@ def perceive(
     intruders = now_known & (kinds_s == _INTRUDER)
     if target is not None and target in new_known and np.any(intruders & (ids_s == target)):
         new_target = target
-    elif np.any(intruders & (d_s <= rho_p)):
-        cand = np.flatnonzero(intruders & (d_s <= rho_p))
-        new_target = int(ids_s[cand[np.argmin(d_s[cand])]])
     else:
-        new_target = None
+        open_ = intruders & (d_s <= rho_p)
+        if assignment == "nearer" and np.any(open_):
+            cand = np.flatnonzero(open_)
+            team = kinds_s == int(Kind.GUARDIAN)
+            diff = pos_s[:, None, :] - pos_s[None, cand, :]
+            d_team = np.sqrt(np.sum(diff * diff, axis=-1))  # (M, C)
+            open_[cand] &= ~yielded(d_s[cand], d_team, team, np.int64(self_id), ids_s)
+        if np.any(open_):
+            cand = np.flatnonzero(open_)
+            new_target = int(ids_s[cand[np.argmin(d_s[cand])]])
+        else:
+            new_target = None
     return Percept(ids_s, pos_s, vel_s, shown.astype(np.int64), new_known, new_target)

@@ -214,6 +214,8 @@ def escape_rule(scenario: Scenario) -> str | None:
     v, g = scenario.vehicle, scenario.gains
     if v.delay_s > 0 or v.lag_s > 0 or v.accel_noise > 0 or g.k_avoid > 0:
         return None
+    if scenario.swarm.law != "paper":  # a plug-in law: no proof about its orbits
+        return None
     if scenario.swarm.formation is Formation.STATIC:
         return "coast"
     if g.h_des is None and g.k_damp == 0:
@@ -358,7 +360,7 @@ def _advance(scenario: Scenario, p: LawParams, live: _Live, r_t: np.ndarray,
     veh, dt = scenario.vehicle, scenario.timing.dt
     st, v_t = live.state, live.v_t
     nb = (_neighbours(scenario, st.pos, st.vel, r_t, v_t, live.known)
-          if p.k_avoid > 0 else (None, None, None))
+          if p.k_avoid > 0 or (p.law is not None and p.law.neighbours) else (None, None, None))
     chase = None
     if pairs[0].size:
         sub_nb = tuple(x[pairs] for x in nb) if nb[0] is not None else nb

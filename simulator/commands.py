@@ -12,6 +12,7 @@ from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from agent.intruders import add_intruder_args
     from agent.progress import add_progress_args
     from agent.transport import add_transport_args
     from simulator.viewer import add_foxglove_arg
@@ -30,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="simulated seconds (sets timing.duration_s)")
     p.add_argument("--realtime", action="store_true",
                    help="wall-clock pace (default: lockstep, as fast as the agents answer)")
+    add_intruder_args(p)
     p.add_argument("--record", type=Path, default=None, metavar="PATH",
                    help="record every sample to this MCAP file")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")

@@ -13,14 +13,16 @@ Modelling choices the paper leaves open (see docs/modelling.md):
 - Intruder: constant velocity v_T, heading uniform in [0, 2 pi) unless configured, on a line
   through O (or through a guardian's initial position, the easiest case of Prop. 1's proof),
   offset by `miss_distance`, passing the aim point at a time uniform in `arrival_window_s`.
+  That is the placement of every intruder table copy; its strategy (`agent.intruders`) turns
+  it into one or more courses and flies them.
 
 Every draw comes from the `numpy.random.Generator` passed in, in a fixed order, so a seed fixes
 the run. Per seed the order is: guardians (orbit: phase, orientation, spin coin; random formation:
-radius, angle; static: nothing), then the intruder (heading, then arrival time, each only where
-the scenario leaves it open). Every variate is a uniform number in [0, 1) that `place_*` maps
-onto the scenario, so the variates of a seed do not depend on the orbit: the Monte Carlo engine
-draws them once per seed (`draw_guardians`, `draw_intruder`) and places them on many orbits at
-once. `shape` adds leading batch axes (trials).
+radius, angle; static: nothing), then each intruder table copy in order (heading, then arrival
+time, each only where the scenario leaves it open). Every variate is a uniform number in
+[0, 1) that `place_*` maps onto the scenario, so the variates of a seed do not depend on the
+orbit: the Monte Carlo engine draws them once per seed (`draw_guardians`, `draw_intruders`)
+and places them on many orbits at once. `shape` adds leading batch axes (trials).
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from agent.config import Aim, Formation, Scenario, Spin
+from agent.config import Aim, Formation, IntruderConfig, Scenario, Spin
+from agent.intruders import Intruders, IntruderState, Placement
 
 #: samples per pericentre-to-pericentre period in `orbit_table` (phase resolution)
 ORBIT_SAMPLES = 2000
@@ -158,48 +161,83 @@ def initial_guardians(scenario: Scenario, rng: np.random.Generator, shape: tuple
     return place_guardians(scenario, draw_guardians(scenario, rng, shape), shape)
 
 
-def draw_intruder(scenario: Scenario, rng: np.random.Generator, shape: tuple[int, ...] = ()
-                  ) -> dict[str, np.ndarray]:
-    """The intruder's uniform variates in [0, 1), (*shape,) each, in the seed's draw order."""
-    i = scenario.intruder
+def _draw_table(cfg: IntruderConfig, rng: np.random.Generator, shape: tuple[int, ...]
+                ) -> dict[str, np.ndarray]:
     draws = {}
-    if i.heading_deg is None:
+    if cfg.heading_deg is None:
         draws["heading"] = rng.random(shape)
-    if i.arrival_s is None:
+    if cfg.arrival_s is None:
         draws["arrival"] = rng.random(shape)
     return draws
+
+
+def draw_intruder(scenario: Scenario, rng: np.random.Generator, shape: tuple[int, ...] = ()
+                  ) -> dict[str, np.ndarray]:
+    """The (first) intruder's uniform variates in [0, 1), (*shape,) each, in the seed's draw
+    order."""
+    return _draw_table(scenario.intruder, rng, shape)
+
+
+def draw_intruders(scenario: Scenario, rng: np.random.Generator, shape: tuple[int, ...] = ()
+                   ) -> list[dict[str, np.ndarray]]:
+    """Every intruder table copy's variates, table by table and copy by copy (the first is
+    `draw_intruder`'s: one intruder draws what it always drew)."""
+    return [_draw_table(cfg, rng, shape) for cfg in scenario.intruders
+            for _ in range(cfg.count)]
+
+
+def _placement(scenario: Scenario, cfg: IntruderConfig, draws: dict[str, np.ndarray],
+               guardians_pos0: np.ndarray, shape: tuple[int, ...]) -> Placement:
+    if "heading" in draws:
+        heading = 2.0 * math.pi * draws["heading"]
+    else:
+        heading = np.full(shape, math.radians(cfg.heading_deg))
+    if "arrival" in draws:
+        lo, hi = cfg.arrival_window_s
+        arrival = lo + (hi - lo) * draws["arrival"]
+    else:
+        arrival = np.full(shape, cfg.arrival_s)
+    unit = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    if cfg.aim is Aim.GUARDIAN:
+        aim = np.asarray(guardians_pos0)[..., cfg.aim_guardian, :]
+    else:
+        aim = np.zeros((*shape, 2))
+    return Placement(aim, unit, arrival, cfg.miss_distance, scenario.speed_of(cfg))
 
 
 def place_intruder(scenario: Scenario, draws: dict[str, np.ndarray],
                    guardians_pos0: np.ndarray, shape: tuple[int, ...] = ()
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """The intruder's position [m] at t = 0 and constant velocity [m/s]: (*shape, 2) each.
+    """The (first) intruder's straight course: position [m] at t = 0 and velocity [m/s],
+    (*shape, 2) each.
 
     It passes the aim point (O, or guardian `aim_guardian`'s initial position), offset by
     `miss_distance` to the left of its heading, at the arrival time.
     """
-    i = scenario.intruder
-    if "heading" in draws:
-        heading = 2.0 * math.pi * draws["heading"]
-    else:
-        heading = np.full(shape, math.radians(i.heading_deg))
-    if "arrival" in draws:
-        lo, hi = i.arrival_window_s
-        arrival = lo + (hi - lo) * draws["arrival"]
-    else:
-        arrival = np.full(shape, i.arrival_s)
-    unit = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-    normal = np.stack([-unit[..., 1], unit[..., 0]], axis=-1)
-    if i.aim is Aim.GUARDIAN:
-        aim = np.asarray(guardians_pos0)[..., i.aim_guardian, :]
-    else:
-        aim = np.zeros((*shape, 2))
-    v = scenario.v_t * unit
-    r0 = aim + i.miss_distance * normal - v * arrival[..., None]
-    return r0, v
+    c = _placement(scenario, scenario.intruder, draws, guardians_pos0, shape).course()
+    return c.r0, c.v
+
+
+def place_intruders(scenario: Scenario, draws: list[dict[str, np.ndarray]],
+                    guardians_pos0: np.ndarray, shape: tuple[int, ...] = ()
+                    ) -> list[Placement]:
+    """Each table copy's placement (`agent.intruders.Placement`), in `draw_intruders` order."""
+    cfgs = [cfg for cfg in scenario.intruders for _ in range(cfg.count)]
+    return [_placement(scenario, cfg, d, guardians_pos0, shape)
+            for cfg, d in zip(cfgs, draws, strict=True)]
+
+
+def initial_intruders(scenario: Scenario, rng: np.random.Generator, guardians_pos0: np.ndarray,
+                      shape: tuple[int, ...] = (), intruders: Intruders | None = None
+                      ) -> tuple[Intruders, IntruderState]:
+    """Every intruder of the scenario and their state at t = 0 ((*shape, K, 2) arrays)."""
+    fleet = intruders if intruders is not None else Intruders.of(scenario)
+    placements = place_intruders(scenario, draw_intruders(scenario, rng, shape), guardians_pos0,
+                                 shape)
+    return fleet, fleet.start(placements)
 
 
 def intruder_line(scenario: Scenario, rng: np.random.Generator, guardians_pos0: np.ndarray,
                   shape: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
-    """The intruder's position at t = 0 and its constant velocity: (*shape, 2) each."""
+    """The (first) intruder's position at t = 0 and its constant velocity: (*shape, 2) each."""
     return place_intruder(scenario, draw_intruder(scenario, rng, shape), guardians_pos0, shape)

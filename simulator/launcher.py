@@ -61,6 +61,7 @@ from typing import Any, TextIO
 
 from agent.config import Scenario, load_scenario, scenario_toml
 from agent.errors import RunError
+from agent.intruders import intruder_overrides
 from agent.keys import Keys
 from agent.messages import DropCounter
 from agent.progress import bar as progress_bar
@@ -106,6 +107,12 @@ class RunOptions:
     progress: bool | None = False
     """a bar of the simulated seconds on stderr (`agent.progress.bar`): True forces it, None
     shows it only on a terminal, False (the API's default) never"""
+    intruders: int | None = None
+    """how many intruders (the scenario's intruder.count, `--intruders`)"""
+    intruder_strategy: str | None = None
+    """the intruders' strategy (`--intruder-strategy`)"""
+    assignment: str | None = None
+    """perception.assignment (`--assignment`)"""
     agent_program: tuple[str, ...] = ("-m", "agent")
     """what the agents run, after the Python interpreter (a profiler or a benchmark's variant
     can wrap `agent.__main__.main`); it gets the `python -m agent` arguments"""
@@ -120,6 +127,7 @@ def resolve_scenario(opts: RunOptions) -> Scenario:
         overrides["timing.duration_s"] = opts.duration
     if opts.seed is not None:
         overrides["seed"] = opts.seed
+    overrides.update(intruder_overrides(opts.intruders, opts.intruder_strategy, opts.assignment))
     return load_scenario(opts.scenario, overrides)
 
 
@@ -544,7 +552,8 @@ def run_command(args: argparse.Namespace) -> int:
                       swarm=args.swarm, port=args.port, connect=args.connect,
                       listen=args.listen, zenoh_config=args.zenoh_config, logs=args.logs,
                       foxglove=args.foxglove, secure=args.secure, credentials=args.credentials,
-                      faults=args.faults,
+                      faults=args.faults, intruders=args.intruders,
+                      intruder_strategy=args.intruder_strategy, assignment=args.assignment,
                       progress=wanted(args.progress, json=args.json))
     summary = run(opts)
     if args.json:

@@ -6,18 +6,23 @@ stepped with): the world process drives it from the agents' commands over Zenoh,
 the pose bytes bit for bit. Nothing here reads a clock.
 
 - Initial state: `np.random.default_rng(seed)` draws the guardians (`initial_guardians`), then
-  the intruder's line (`intruder_line`), in this order; the same generator then draws the
-  acceleration noise, (N, 2) standard normals per tick, only if `vehicle.accel_noise > 0`.
+  each intruder table copy's placement (`initial_intruders`), in this order; the same generator
+  then draws the acceleration noise, (N, 2) standard normals per tick, only if
+  `vehicle.accel_noise > 0`.
 - Guardians: `simulator.dynamics.step` ((A3) saturation, delay line, lag, noise, exact
   zero-order hold). A guardian without a command for a tick (a lost agent) gets zero
   acceleration, the failsafe.
-- Intruder (body `INTRUDER_ID`): constant velocity, r_T(t) = r_T(0) + v_T t, evaluated at
-  t = k dt (no accumulated rounding).
-- Ground truth, per state: encounter (the intruder within rho_p of a guardian, first time per
-  guardian), closest approach of the intruder to O and to each guardian; per tick, from the
-  agents' commanded phase and target plus the true distance: pursuit_start, escape (a pursuit
-  that ends before capture) and capture (`simulator.outcome.CaptureTracker`, Definition 1 on a
-  finite horizon: pursuing with the target within r_cap = rho_a for capture_hold_s).
+- Intruders (bodies `INTRUDER_ID + j`, j = 0..K-1): flown by their strategies
+  (`agent.intruders`); the paper's straight intruder is r_T(t) = r_T(0) + v_T t, evaluated at
+  t = k dt (no accumulated rounding). A reactive strategy steps from the guardians' true state
+  at t_k, as the agents decide from it.
+- Ground truth, per state and intruder: encounter (the intruder within rho_p of a guardian,
+  first time per guardian), closest approach of each intruder to O and to each guardian; per
+  tick, from the agents' commanded phase and target plus the true distance: pursuit_start,
+  escape (a pursuit that ends before capture) and capture (`simulator.outcome.CaptureTracker`
+  over (guardian, intruder) pairs, Definition 1 on a finite horizon: pursuing that intruder
+  with it within r_cap = rho_a for capture_hold_s). With several intruders every such event
+  also names its `intruder` (body id); with one, the events are what they always were.
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from agent.config import Scenario
 from agent.messages import INTRUDER_ID, PoseCell
 from agent.perception import Kind
 from simulator.dynamics import VehicleState, initial_state, step
-from simulator.initial import initial_guardians, intruder_line
+from simulator.initial import initial_guardians, initial_intruders
 from simulator.outcome import CaptureTracker
 
 
@@ -58,20 +63,23 @@ class WorldModel:
         self.dt = scenario.timing.dt
         self.rng = np.random.default_rng(self.seed)
         g_pos, g_vel = initial_guardians(scenario, self.rng)
-        self.intruder_r0, self.intruder_v = intruder_line(scenario, self.rng, g_pos)
+        self.fleet, self.istate = initial_intruders(scenario, self.rng, g_pos)
+        self.k = self.fleet.k
         self.vehicles: VehicleState = initial_state(g_pos, g_vel, scenario.vehicle, self.dt)
         self.tick = 0
-        self.ids = np.concatenate([np.arange(self.n), [INTRUDER_ID]]).astype(np.int64)
+        self.intruder_ids = INTRUDER_ID + np.arange(self.k, dtype=np.int64)
+        self.ids = np.concatenate([np.arange(self.n), self.intruder_ids]).astype(np.int64)
         self.kinds = np.concatenate([np.full(self.n, int(Kind.GUARDIAN)),
-                                     [int(Kind.INTRUDER)]]).astype(np.int64)
-        self.tracker = CaptureTracker.zeros((self.n,), scenario.timing.capture_hold_s)
-        self.pursuing = np.zeros(self.n, dtype=bool)
-        self.pursued = np.zeros(self.n, dtype=bool)
-        """whether each guardian has commanded a pursuit of the intruder at all"""
-        self.encountered = np.zeros(self.n, dtype=bool)
-        self.closest_guardian = np.full(self.n, math.inf)
-        self.closest_origin = math.inf
-        self.t_closest_origin = 0.0
+                                     np.full(self.k, int(Kind.INTRUDER))]).astype(np.int64)
+        shape = (self.n, self.k)
+        self.tracker = CaptureTracker.zeros(shape, scenario.timing.capture_hold_s)
+        self.pursuing = np.zeros(shape, dtype=bool)
+        self.pursued = np.zeros(shape, dtype=bool)
+        """whether each guardian has commanded a pursuit of each intruder at all"""
+        self.encountered = np.zeros(shape, dtype=bool)
+        self.closest_guardian = np.full(shape, math.inf)
+        self.closest_origin = np.full(self.k, math.inf)
+        self.t_closest_origin = np.zeros(self.k)
         self.events: list[TruthEvent] = []
         self._dist = self.intruder_distances()
         self._observe()
@@ -82,24 +90,39 @@ class WorldModel:
         """Simulation time of the current state [s]."""
         return self.tick * self.dt
 
-    def intruder(self) -> tuple[np.ndarray, np.ndarray]:
-        """The intruder's position [m] and velocity [m/s] now."""
-        return self.intruder_r0 + self.intruder_v * self.t, self.intruder_v.copy()
+    @property
+    def intruder_r0(self) -> np.ndarray:
+        """The first intruder's course: its position at t = 0 [m]."""
+        return self.istate.course.r0[0]
+
+    @property
+    def intruder_v(self) -> np.ndarray:
+        """The first intruder's course velocity [m/s]."""
+        return self.istate.course.v[0]
+
+    def intruder(self, j: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Intruder j's position [m] and velocity [m/s] now."""
+        return self.istate.pos[j].copy(), self.istate.vel[j].copy()
 
     def bodies(self) -> tuple[np.ndarray, np.ndarray]:
-        """(N + 1, 2) positions and velocities: guardians 0..N-1, then the intruder."""
-        r_t, v_t = self.intruder()
-        return (np.concatenate([self.vehicles.pos, r_t[None]]),
-                np.concatenate([self.vehicles.vel, v_t[None]]))
+        """(N + K, 2) positions and velocities: guardians 0..N-1, then the intruders."""
+        return (np.concatenate([self.vehicles.pos, self.istate.pos]),
+                np.concatenate([self.vehicles.vel, self.istate.vel]))
 
     def intruder_distances(self) -> np.ndarray:
-        """(N,) true distance of the intruder to each guardian [m]."""
-        r_t, _ = self.intruder()
-        return np.sqrt(np.sum((self.vehicles.pos - r_t) ** 2, axis=-1))
+        """(N, K) true distance of each intruder to each guardian [m]."""
+        diff = self.vehicles.pos[:, None, :] - self.istate.pos[None, :, :]
+        return np.sqrt(np.sum(diff ** 2, axis=-1))
+
+    def _tag(self, j: int, data: dict[str, Any]) -> dict[str, Any]:
+        """An event's data, naming intruder j where there are several."""
+        if self.k > 1:
+            data["intruder"] = int(self.intruder_ids[j])
+        return data
 
     def cells(self, src: str = "world") -> list[PoseCell]:
         """The current state as pose cells: one per occupied cell, sorted by cell; inside a
-        cell the bodies are sorted by id (guardians, then the intruder)."""
+        cell the bodies are sorted by id (guardians, then the intruders)."""
         pos, vel = self.bodies()
         cell = cells_of(pos, self.scenario.cell_size)
         order = np.lexsort((self.ids, cell[:, 1], cell[:, 0]))  # by cell, then by id
@@ -130,12 +153,15 @@ class WorldModel:
         if self.scenario.vehicle.accel_noise > 0:
             noise = self.rng.standard_normal((self.n, 2))
         before = len(self.events)
-        chasing = np.zeros(self.n, dtype=bool)
+        chasing = np.zeros((self.n, self.k), dtype=bool)
         for gid, target in (pursuit or {}).items():
-            if 0 <= int(gid) < self.n and target == INTRUDER_ID:
-                chasing[int(gid)] = True
+            j = -1 if target is None else int(target) - INTRUDER_ID
+            if 0 <= int(gid) < self.n and 0 <= j < self.k:
+                chasing[int(gid), j] = True
         rho_a = self.scenario.perception.rho_a
         within_before = self._dist <= rho_a
+        g = self.vehicles
+        self.istate = self.fleet.step(self.istate, (self.tick + 1) * self.dt, g.pos, g.vel)
         self.vehicles = step(self.vehicles, cmd, self.scenario.vehicle, self.dt, noise)
         self.tick += 1
         self._dist = self.intruder_distances()
@@ -146,62 +172,95 @@ class WorldModel:
     def _pursuit(self, chasing: np.ndarray, holding: np.ndarray) -> None:
         t0 = self.t - self.dt
         d = self._dist
-        for i in np.flatnonzero(chasing & ~self.pursued):
-            self.events.append(TruthEvent("pursuit_start", self.tick - 1, t0,
-                                          {"guardian": int(i), "distance_m": float(d[i])}))
+        for i, j in zip(*np.nonzero(chasing & ~self.pursued), strict=True):
+            self.events.append(TruthEvent("pursuit_start", self.tick - 1, t0, self._tag(j, {
+                "guardian": int(i), "distance_m": float(d[i, j])})))
         self.pursued |= chasing
         was_held = self.tracker.held.copy()
         new = self.tracker.update(holding, self.t, self.dt)
-        for i in np.flatnonzero(self.pursuing & ~holding & ~self.tracker.captured):
-            self.events.append(TruthEvent("escape", self.tick, self.t, {
-                "guardian": int(i), "held_s": float(was_held[i]), "distance_m": float(d[i])}))
-        for i in np.flatnonzero(new):
-            self.events.append(TruthEvent("capture", self.tick, self.t, {
-                "guardian": int(i), "t_capture_s": float(self.t), "distance_m": float(d[i])}))
+        for i, j in zip(*np.nonzero(self.pursuing & ~holding & ~self.tracker.captured),
+                        strict=True):
+            self.events.append(TruthEvent("escape", self.tick, self.t, self._tag(j, {
+                "guardian": int(i), "held_s": float(was_held[i, j]),
+                "distance_m": float(d[i, j])})))
+        for i, j in zip(*np.nonzero(new), strict=True):
+            self.events.append(TruthEvent("capture", self.tick, self.t, self._tag(j, {
+                "guardian": int(i), "t_capture_s": float(self.t),
+                "distance_m": float(d[i, j])})))
         self.pursuing = holding
 
     def _observe(self) -> None:
         d = self._dist
-        r_t, _ = self.intruder()
         rho_p = self.scenario.perception.rho_p
-        for i in np.flatnonzero((d <= rho_p) & ~self.encountered):
-            self.events.append(TruthEvent("encounter", self.tick, self.t,
-                                          {"guardian": int(i), "distance_m": float(d[i])}))
+        for i, j in zip(*np.nonzero((d <= rho_p) & ~self.encountered), strict=True):
+            self.events.append(TruthEvent("encounter", self.tick, self.t, self._tag(j, {
+                "guardian": int(i), "distance_m": float(d[i, j])})))
         self.encountered |= d <= rho_p
         self.closest_guardian = np.minimum(self.closest_guardian, d)
-        to_o = float(np.hypot(*r_t))
-        if to_o < self.closest_origin:
-            self.closest_origin, self.t_closest_origin = to_o, self.t
+        r_t = self.istate.pos
+        for j in range(self.k):
+            to_o = float(np.hypot(*r_t[j]))
+            if to_o < self.closest_origin[j]:
+                self.closest_origin[j], self.t_closest_origin[j] = to_o, self.t
 
     # ---- outcome ------------------------------------------------------------------------------
-    def capturer(self) -> int | None:
-        """The guardian that captured first (lowest id on a tie), or None."""
-        if not self.tracker.captured.any():
+    def capturer(self, j: int = 0) -> int | None:
+        """The guardian that captured intruder j first (lowest id on a tie), or None."""
+        captured = self.tracker.captured[:, j]
+        if not captured.any():
             return None
-        t_cap = np.where(self.tracker.captured, self.tracker.t_capture, np.inf)
+        t_cap = np.where(captured, self.tracker.t_capture[:, j], np.inf)
         return int(np.argmin(t_cap))
 
+    def _closest(self, j: int) -> dict[str, Any]:
+        col = self.closest_guardian[:, j]
+        nearest = int(np.argmin(col))
+        return {"to_origin_m": float(self.closest_origin[j]),
+                "t_origin_s": float(self.t_closest_origin[j]),
+                "to_guardian_m": [float(x) for x in col],
+                "nearest_guardian": nearest, "closest_m": float(col[nearest])}
+
     def closest_approach(self) -> TruthEvent:
-        """The closest approach of the intruder to O and to each guardian so far."""
-        nearest = int(np.argmin(self.closest_guardian))
-        return TruthEvent("closest_approach", self.tick, self.t, {
-            "to_origin_m": self.closest_origin, "t_origin_s": self.t_closest_origin,
-            "to_guardian_m": [float(x) for x in self.closest_guardian],
-            "nearest_guardian": nearest, "closest_m": float(self.closest_guardian[nearest])})
+        """The closest approach of the (first) intruder to O and to each guardian so far; with
+        several intruders, `intruders` lists the same for each."""
+        data = self._closest(0)
+        if self.k > 1:
+            data["intruders"] = [dict(self._closest(j), intruder=int(self.intruder_ids[j]))
+                                 for j in range(self.k)]
+        return TruthEvent("closest_approach", self.tick, self.t, data)
+
+    def intruder_outcomes(self) -> list[dict[str, Any]]:
+        """Per intruder: {id, strategy, captured, capturer, t_capture_s, closest_approach_m}."""
+        out = []
+        for j, spec in enumerate(self.fleet.specs):
+            who = self.capturer(j)
+            out.append({
+                "id": int(self.intruder_ids[j]),
+                "strategy": spec.strategy.name,
+                "captured": who is not None,
+                "capturer": who,
+                "t_capture_s": None if who is None else float(self.tracker.t_capture[who, j]),
+                "closest_approach_m": float(np.min(self.closest_guardian[:, j])),
+            })
+        return out
 
     def summary(self) -> dict[str, Any]:
-        """The outcome of the run so far (the world's run_end event carries it)."""
+        """The outcome of the run so far (the world's run_end event carries it): the first
+        intruder's, as with one intruder, then `intruders` (each one's) and `captured_count`."""
         who = self.capturer()
+        per = self.intruder_outcomes()
         return {
             "ticks": self.tick,
             "sim_time_s": self.t,
             "captured": who is not None,
             "capturer": who,
-            "t_capture_s": None if who is None else float(self.tracker.t_capture[who]),
-            "closest_approach_m": float(np.min(self.closest_guardian)),
-            "closest_to_origin_m": float(self.closest_origin),
-            "encounters": [int(i) for i in np.flatnonzero(self.encountered)],
-            "pursuers": [int(i) for i in np.flatnonzero(self.pursued)],
+            "t_capture_s": None if who is None else float(self.tracker.t_capture[who, 0]),
+            "closest_approach_m": float(np.min(self.closest_guardian[:, 0])),
+            "closest_to_origin_m": float(self.closest_origin[0]),
+            "encounters": [int(i) for i in np.flatnonzero(self.encountered[:, 0])],
+            "pursuers": [int(i) for i in np.flatnonzero(self.pursued[:, 0])],
             "gamma": self.scenario.gamma,
             "alpha": self.scenario.alpha,
+            "intruders": per,
+            "captured_count": sum(1 for o in per if o["captured"]),
         }
