@@ -421,21 +421,24 @@ class Intruders:
                              np.stack([p.mode for p in parts], axis=-1))
 
     def step(self, s: IntruderState, t1: float, g_pos: np.ndarray | None = None,
-             g_vel: np.ndarray | None = None, g_valid: np.ndarray | None = None
-             ) -> IntruderState:
-        """Every intruder from t_k to t1 = t_{k+1}, the guardians (..., N, 2) at t_k."""
+             g_vel: np.ndarray | None = None, g_valid: np.ndarray | None = None,
+             dt: float | None = None) -> IntruderState:
+        """Every intruder from t_k to t1 = t_{k+1}, the guardians (..., N, 2) at t_k (g_valid:
+        (..., N) which are tracked). dt: the step's length where it is not the scenario's tick
+        (the ground station steps at its mocap frames)."""
         if len(self.groups) == 1:
             spec, idx = self.groups[0]
-            return self._step_group(spec, s, t1, g_pos, g_vel, g_valid)
+            return self._step_group(spec, s, t1, g_pos, g_vel, g_valid, dt)
         pos, vel, mode = s.pos.copy(), s.vel.copy(), s.mode.copy()
         for spec, idx in self.groups:
-            sub = self._step_group(spec, s.take(idx), t1, g_pos, g_vel, g_valid)
+            sub = self._step_group(spec, s.take(idx), t1, g_pos, g_vel, g_valid, dt)
             pos[..., idx, :], vel[..., idx, :], mode[..., idx] = sub.pos, sub.vel, sub.mode
         return IntruderState(pos, vel, s.course, mode)
 
     @staticmethod
-    def _step_group(spec: IntruderSpec, s: IntruderState, t1: float, g_pos, g_vel, g_valid
-                    ) -> IntruderState:
+    def _step_group(spec: IntruderSpec, s: IntruderState, t1: float, g_pos, g_vel, g_valid,
+                    dt: float | None = None) -> IntruderState:
+        body = spec.body if dt is None else dataclasses.replace(spec.body, dt=float(dt))
         sensed = None
         if spec.strategy.reactive:
             if g_pos is None:
@@ -443,12 +446,12 @@ class Intruders:
             g_pos = np.asarray(g_pos, dtype=float)[..., None, :, :]
             g_vel = np.asarray(g_vel, dtype=float)[..., None, :, :]
             d = g_pos - s.pos[..., None, :]
-            r = spec.body.sense_range
+            r = body.sense_range
             mask = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] <= r * r  # its own range
             if g_valid is not None:
                 mask &= np.asarray(g_valid, dtype=bool)[..., None, :]
             sensed = Sensed(g_pos, g_vel, mask)
-        return spec.strategy.step(spec.params, spec.body, s, t1, sensed)
+        return spec.strategy.step(spec.params, body, s, t1, sensed)
 
 
 # ---- the command line ------------------------------------------------------------------------
