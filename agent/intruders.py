@@ -34,6 +34,7 @@ an evading body is integrated with the trapezoid rule.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable
