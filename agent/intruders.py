@@ -23,8 +23,9 @@ see docs/strategies.md):
 - ``weave``: the straight course plus a lateral sinusoid of amplitude `amplitude_m` and period
   `period_s` (peak lateral acceleration A (2 pi / P)^2, refused above the intruder's u_max);
 - ``evasive``: straight until a guardian is within its sensing range, then it turns away from
-  the guardians it senses (weighted by 1 / distance^2, so the nearest dominate) at its maximum
-  acceleration, keeping its speed v_T; once clear it turns back to its course heading;
+  the guardians it senses (their directions weighted by 1 / distance, so the nearest dominate)
+  at its maximum lateral acceleration u_max, keeping its speed v_T (a turn rate of
+  u_max / v_T); once clear it turns back to its course heading;
 - ``decoy``: a pair on straight lines: the lead passes the aim point at the drawn time, the
   follower `delay_s` later on a heading turned by `angle_deg`.
 
@@ -199,7 +200,7 @@ def _offset_layout(params: OffsetParams, place: Placement) -> list[Course]:
 class WeaveParams:
     amplitude_m: float = 0.3
     """lateral amplitude A [m]"""
-    period_s: float = 2.0
+    period_s: float = 4.0
     """period P [s]"""
     phase_deg: float = 0.0
     """phase at t = 0 [deg]"""
@@ -242,25 +243,26 @@ class EvasiveParams:
 _D2_FLOOR = 1e-6
 
 
-def _unit(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = np.sqrt(x[..., 0] * x[..., 0] + x[..., 1] * x[..., 1])
-    return x / np.where(n > 0, n, 1.0)[..., None], n
-
-
 def _evasive(params: Any, body: Body, s: IntruderState, t1: float, sensed: Sensed
              ) -> IntruderState:
-    c, dt, u = s.course, body.dt, body.u_max
+    """Constant speed v_T, turning at most at the rate u_max / v_T (a lateral acceleration of
+    u_max): toward the direction away from the guardians it senses (the sum of the unit
+    directions from each, weighted by 1 / distance), or, once clear, back to its course
+    heading, which it takes exactly when it is within one tick's turn of it."""
+    c, dt = s.course, body.dt
     d = sensed.pos - s.pos[..., None, :]
     d2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
-    seen = sensed.mask
-    threat = np.any(seen, axis=-1)
-    w = np.where(seen, 1.0 / np.maximum(d2, _D2_FLOOR), 0.0)
-    away, _ = _unit(-np.sum(w[..., None] * d, axis=-2))
-    back, gap = _unit(c.v - s.vel)
-    a = np.where(threat[..., None], u * away, u * back)
-    v1, _ = _unit(s.vel + a * dt)
-    v1 = body.speed * v1
-    home = ~threat & (gap <= u * dt)  # clear, and its course heading is one tick away
+    threat = np.any(sensed.mask, axis=-1)
+    w = np.where(sensed.mask, 1.0 / np.maximum(d2, _D2_FLOOR), 0.0)
+    away = -np.sum(w[..., None] * d, axis=-2)
+    heading = np.arctan2(s.vel[..., 1], s.vel[..., 0])
+    want = np.where(threat, np.arctan2(away[..., 1], away[..., 0]),
+                    np.arctan2(c.v[..., 1], c.v[..., 0]))
+    diff = np.remainder(want - heading + math.pi, 2.0 * math.pi) - math.pi
+    step = body.u_max / body.speed * dt
+    h1 = heading + np.clip(diff, -step, step)
+    v1 = body.speed * np.stack([np.cos(h1), np.sin(h1)], axis=-1)
+    home = ~threat & (np.abs(diff) <= step)  # clear, and its course heading is within a turn
     v1 = np.where(home[..., None], c.v, v1)
     pos1 = s.pos + 0.5 * (s.vel + v1) * dt
     evaded = (s.mode > 0) | threat
