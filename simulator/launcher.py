@@ -508,12 +508,21 @@ def format_summary(s: dict[str, Any]) -> str:
         f"{s['scenario']}: {s['agents']} agents, seed {s['seed']}, {s['ticks']} ticks "
         f"({s['sim_time_s']:g} s simulated, {s['mode']})",
     ]
-    if s.get("captured"):
-        lines.append(f"captured by guardian {s['capturer']} at t = {s['t_capture_s']:.2f} s")
+    per = s.get("intruders") or []
+    if len(per) > 1:
+        lines.append(f"{s.get('captured_count', 0)} of {len(per)} intruders captured")
+        for o in per:
+            how = (f"captured by guardian {o['capturer']} at t = {o['t_capture_s']:.2f} s"
+                   if o["captured"] else "not captured")
+            lines.append(f"  intruder {o['id']} ({o['strategy']}): {how}; closest approach "
+                         f"{o['closest_approach_m']:.3f} m")
     else:
-        lines.append("not captured")
-    lines.append(f"closest approach to a guardian {s['closest_approach_m']:.3f} m, to O "
-                 f"{s['closest_to_origin_m']:.3f} m")
+        if s.get("captured"):
+            lines.append(f"captured by guardian {s['capturer']} at t = {s['t_capture_s']:.2f} s")
+        else:
+            lines.append("not captured")
+        lines.append(f"closest approach to a guardian {s['closest_approach_m']:.3f} m, to O "
+                     f"{s['closest_to_origin_m']:.3f} m")
     lost = s.get("agents_lost") or []
     before = " before the interruption" if s.get("interrupted") else ""
     lines.append(f"agents lost{before}: {', '.join(map(str, lost)) if lost else 'none'}; "
