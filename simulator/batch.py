@@ -52,6 +52,7 @@ from agent import theory
 from agent.config import Formation, Scenario
 from agent.control import LawParams, guardian_accel, law_params
 from agent.controller import Bodies, MemoryState, decide
+from agent.errors import ConfigError
 from agent.messages import INTRUDER_ID
 from agent.perception import Kind, Phase, update_identity
 from simulator.dynamics import VehicleState, initial_state, step
@@ -83,6 +84,17 @@ def align_speeds(scenario: Scenario) -> tuple[float, float]:
             float(theory.capture_speed_bound(scenario.gains.c, p.rho_a, p.rho_p)))
 
 
+def one_straight_intruder(scenario: Scenario) -> None:
+    """This engine flies the paper's case, one straight intruder; anything else is refused
+    (ConfigError) with where to go instead."""
+    tables = scenario.intruders
+    if len(tables) != 1 or tables[0].count != 1 or tables[0].strategy != "straight":
+        what = ", ".join(f"{t.count} x {t.strategy}" for t in tables)
+        raise ConfigError(f"simulator.batch flies one straight intruder, this scenario has "
+                          f"{what}: use simulator.multi.simulate_multi (mosquito sweep "
+                          "intruders)")
+
+
 def trial_seeds(seed: int, trials: int, start: int = 0) -> np.ndarray:
     """The seeds s_k = seed + k of trials k = start .. start + trials - 1 (int64)."""
     return np.arange(start, start + trials, dtype=np.int64) + int(seed)
@@ -106,6 +118,7 @@ def draw(scenario: Scenario, seeds: np.ndarray) -> Draws:
     The variates depend only on the formation kind and on which intruder values are left open,
     not on the orbit, so one `Draws` serves every cell of a sweep.
     """
+    one_straight_intruder(scenario)
     seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
     g_rows, i_rows = [], []
     for s in seeds:
@@ -556,6 +569,7 @@ def run_reference(scenario: Scenario, seed: int) -> Outcome:
     """One trial, one guardian at a time, through `agent.controller.decide` as each agent process
     runs it, with the world's vehicle model and capture decision. Slow; for tests and benches.
     """
+    one_straight_intruder(scenario)
     veh, per, tim = scenario.vehicle, scenario.perception, scenario.timing
     dt, ticks, n = tim.dt, scenario.ticks, scenario.swarm.n
     params = law_params(scenario)
