@@ -144,7 +144,7 @@ class SwarmConfig:
     """static and random formations: radius of the ring or disk [m]"""
     law: str = "paper"
     """the swarming law: "paper" (eq. 13's bracket) or a plug-in of the group mosquito.laws"""
-    law_params: dict[str, Any] = field(default_factory=dict)
+    law_params: dict[str, Any] = field(default_factory=dict, hash=False)
     """the law's parameters (its own table; `mosquito strategies` lists them)"""
 
 
@@ -171,7 +171,7 @@ class IntruderConfig:
     arrival_window_s: tuple[float, float] = (2.0, 4.0)
     strategy: str = "straight"
     """an intruder strategy (`agent.intruders`, or a plug-in of the group mosquito.intruders)"""
-    params: dict[str, Any] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict, hash=False)
     """the strategy's parameters (its own table; `mosquito strategies` lists them)"""
     count: int = 1
     """how many intruders this table makes, each with its own draws"""

@@ -59,8 +59,7 @@ def load_group(group: str, kind: type, builtin: Mapping[str, Any]) -> dict[str, 
         if known is not None and known.obj is not obj:
             raise ConfigError(f"the {group} plug-in {ep.name!r} from {dist} ({ep.value}) "
                               f"clashes with {known.value} from {known.origin}: rename one")
-        out[ep.name] = Registered(ep.name, obj, dist if known is None else known.origin,
-                                  ep.value if known is None else known.value)
+        out[ep.name] = Registered(ep.name, obj, dist, ep.value)
     return out
 
 
