@@ -1,9 +1,9 @@
-"""The agent package's subcommands: `theory`, `agent`, `router` and `credentials` (registration
-only).
+"""The agent package's subcommands: `theory`, `agent`, `router`, `credentials` and `strategies`
+(registration only).
 
 Imports stay light (argparse) so `mosquito --help` is fast; each handler lives with its domain
 code and is imported when the command runs: `agent.theory_report.run`, `agent.node.main`,
-`agent.transport.serve_router`, `agent.security.credentials_command`.
+`agent.transport.serve_router`, `agent.security.credentials_command`, `agent.strategies_cmd.run`.
 """
 
 from __future__ import annotations
@@ -46,6 +46,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "makes a CA and a router certificate for tls/ endpoints")
     p.set_defaults(handler=_credentials)
 
+    p = sub.add_parser("strategies", help="list the installed intruder strategies and swarming "
+                       "laws", description="Every intruder strategy (group mosquito.intruders) "
+                       "and swarming law (group mosquito.laws) installed: name, distribution, "
+                       "entry point, summary and parameters (docs/strategies.md).")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.set_defaults(handler=_strategies)
+
 
 def _theory(args: argparse.Namespace) -> int:
     from agent.theory_report import run
@@ -69,6 +76,12 @@ def _credentials(args: argparse.Namespace) -> int:
     from agent.security import credentials_command
 
     return credentials_command(args)
+
+
+def _strategies(args: argparse.Namespace) -> int:
+    from agent.strategies_cmd import run
+
+    return run(args)
 
 
 def _register_theory(subparsers: argparse._SubParsersAction) -> None:
