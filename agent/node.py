@@ -499,7 +499,8 @@ class AgentNode:
         self.c["ticks"] += 1
         self.c["hidden_identities"] += d.hidden
         self.memory, self.tick = d.state, clock.tick
-        changed = d.phase != self.phase
+        # a status on every phase change, and on a switch of target (several intruders)
+        changed = d.phase != self.phase or d.state.target != before.target
         self.phase = d.phase
         status_due = changed or clock.tick % self.scenario.timing.status_every == 0
         cell = None if plan.pos is None else cell_of(plan.pos, self.cell_size)
