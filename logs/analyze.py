@@ -1,8 +1,11 @@
 """`mosquito analyze`: the numbers of a recorded run, as `logs.api.RunData` computes them.
 
 - outcome: capture (who, when) from the world's ground-truth events, and the run_end summary;
-- closest approach of the intruder to O and to each guardian, from the recorded poses [m];
-- time in pursuit per guardian, from the commanded phase (lambda of eq. 13) [s];
+  with several intruders, each one's (captured, by whom, when, closest guardian) and how many
+  were captured;
+- closest approach of each intruder to O and to each guardian, from the recorded poses [m];
+- time in pursuit per guardian, from the commanded phase (lambda of eq. 13) [s], and with several
+  intruders who chased whom;
 - per-guardian radial and tangential speed (Fig. 8b): mean |v_r|, mean |v_t|, mean signed v_t
   [m/s]; the full series with `--json` (or `RunData.speed_split()` in Python);
 - message rates per key [1/s] and per topic, over the recording's duration;
@@ -39,18 +42,32 @@ def format_analysis(a: dict[str, Any]) -> str:
     r, o, c = a["run"], a["outcome"], a["closest_approach"]
     lines = [f"run       {r['swarm']}: {r['scenario']} ({r['mode']}, seed {r['seed']}), "
              f"{r['agents']} guardians, {r['ticks']} ticks, {r['sim_time_s']} s"]
-    if o["captured"]:
+    per = o.get("intruders")
+    if per:  # several intruders: one line each
+        for i in per:
+            how = (f"guardian {i['capturer']} at t = {i['t_capture_s']:.2f} s" if i["captured"]
+                   else "none")
+            lines.append(f"capture   intruder {i['id']} ({i['strategy'] or '?'}): {how}")
+        lines.append(f"captured  {o['captured_count']} of {len(per)} intruders")
+    elif o["captured"]:
         lines.append(f"capture   guardian {o['capturer']} at t = {o['t_capture_s']:.2f} s")
     else:
         lines.append("capture   none")
     for p in o["pursuit_starts"]:
-        lines.append(f"pursuit   guardian {p['guardian']} from t = {p['t_s']:.2f} s")
-    if c.get("intruder") is not None:
-        lines.append(f"closest   intruder to O {_g(c['to_origin_m'])} m at {_g(c['t_origin_s'])} "
-                     f"s; to guardian {c['nearest_guardian']} {_g(c['closest_m'])} m")
+        whom = f" (intruder {p['intruder']})" if "intruder" in p else ""
+        lines.append(f"pursuit   guardian {p['guardian']} from t = {p['t_s']:.2f} s{whom}")
+    for q in c.get("intruders", [c]):
+        if q.get("intruder") is None:
+            continue
+        name = f"intruder {q['intruder']}" if "intruders" in c else "intruder"
+        lines.append(f"closest   {name} to O {_g(q['to_origin_m'])} m at {_g(q['t_origin_s'])} "
+                     f"s; to guardian {q['nearest_guardian']} {_g(q['closest_m'])} m")
     tp = [f"guardian {g} {t:.2f} s" for g, t in a["pursuit"]["time_in_pursuit_s"].items()
           if t > 0]
     lines.append(f"in pursuit {', '.join(tp) or 'nobody'}")
+    for i, by in a["pursuit"].get("by_intruder", {}).items():
+        chasers = ", ".join(f"guardian {g} {t:.2f} s" for g, t in by.items())
+        lines.append(f"  intruder {i} chased by {chasers or 'nobody'}")
     sp = a["speeds"]
     lines.append(f"speeds    mean |v_r| {_g(sp['mean_abs_radial'])} m/s, mean |v_t| "
                  f"{_g(sp['mean_abs_tangential'])} m/s (over guardians and time)")

@@ -2,9 +2,11 @@
 
 Each video frame shows the run at one simulated time: every guardian coloured by its phase
 (the colours of `logs.foxglove`), its trail over the last `trail_s` (5 s, as in Fig. 8a), the
-rho_p and rho_a rings of a pursuer (A2), the intruder in red, the protected point O, and a star
-where a capture happened. Frames come from `logs.frames` (the same frames as the Foxglove
-export). `speed` simulated seconds pass per video second; `fps` frames per video second.
+rho_p and rho_a rings of a pursuer (A2), the intruder in red (several: each in its colour of
+`logs.foxglove.intruder_colour`), a line from each pursuer to the body it chases, the protected
+point O, and a star where a capture happened. Frames come from `logs.frames` (the same frames as
+the Foxglove export). `speed` simulated seconds pass per video second; `fps` frames per video
+second.
 
 Encoders ship inside their wheels: GIF through imageio's pillow plugin; MP4 (H.264) through
 imageio-ffmpeg's bundled ffmpeg binary, refused with a clear message when that package is not
@@ -130,10 +132,17 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
     matplotlib = require("matplotlib", "plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
     from matplotlib.patches import Circle
 
     require("foxglove", "foxglove")  # logs.foxglove draws with it
-    from logs.foxglove import INTRUDER_COLOUR, PHASE_COLOURS, PROTECTED_COLOUR, ViewStyle
+    from logs.foxglove import (
+        INTRUDER_COLOUR,
+        PHASE_COLOURS,
+        PROTECTED_COLOUR,
+        ViewStyle,
+        intruder_colour,
+    )
 
     pic, scenario = _picture(path)
     tr = pic.tracks
@@ -174,6 +183,11 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
         rings.append((rp, ra))
     stars = ax.scatter([], [], marker="*", s=160, color=INTRUDER_COLOUR, ec="k", lw=0.5,
                        zorder=5)
+    several = int(np.count_nonzero(tr.is_intruder)) > 1
+    body_rgb = [(intruder_colour(i) if several else INTRUDER_COLOUR) if tr.is_intruder[b]
+                else None for b, i in enumerate(tr.ids.tolist())]
+    chases = LineCollection([], lw=1.0, alpha=0.8, zorder=2)  # who chases whom
+    ax.add_collection(chases)
     try:
         writer = _writer(out, fps)
     except OSError as exc:
@@ -189,7 +203,7 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
                 seg = tr.pos[k0:k + 1, b]
                 line.set_data(seg[:, 0], seg[:, 1])
                 ph = int(tr.phase[k, b])
-                rgb = INTRUDER_COLOUR if tr.is_intruder[b] else PHASE_COLOURS.get(ph, (0.5,) * 3)
+                rgb = body_rgb[b] or PHASE_COLOURS.get(ph, (0.5,) * 3)
                 line.set_color(rgb)
                 p = tr.pos[k, b]
                 offs.append(p if np.all(np.isfinite(p)) else (np.nan, np.nan))
@@ -198,6 +212,14 @@ def animate(path: str | Path, out: str | Path, *, fps: float = 10.0, speed: floa
                     pursuers.append(p)
             bodies.set_offsets(np.array(offs))
             bodies.set_facecolors(cols)
+            segs, seg_c = [], []
+            for b in np.flatnonzero(tr.target[k] >= 0).tolist():
+                c = tr.column(int(tr.target[k, b]))
+                if c is not None and np.all(np.isfinite(tr.pos[k, [b, c]])):
+                    segs.append(tr.pos[k, [b, c]])
+                    seg_c.append(cols[c])
+            chases.set_segments(segs)
+            chases.set_color(seg_c)
             for n, (rp, ra) in enumerate(rings):
                 vis = n < len(pursuers)
                 rp.set_visible(vis)

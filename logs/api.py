@@ -3,9 +3,11 @@
 `RunData` is `logs.run.Run`, the one decoded model of a recording, with its contents as numpy
 arrays, the analyses `mosquito analyze` prints as methods (the same dicts), and `to_pandas()`
 (the `[notebook]` extra). Arrays have one row per tick (T, ascending) and one column per body
-(B: `body_ids`, the guardians then the intruder) or per guardian (G: `guardian_ids`); NaN (or -1
-for integers) where a row has no pose or no command. `mosquito analyze` and `mosquito plot` are
-built on it; docs/api.md shows it at work.
+(B: `body_ids`, the guardians then the intruders), per guardian (G: `guardian_ids`) or per
+intruder (K: `intruder_ids`, 1000 on); NaN (or -1 for integers) where a row has no pose or no
+command. With several intruders the analyses name the intruder of each capture, pursuit and
+escape, and add each intruder's outcome (`intruder_outcomes()`). `mosquito analyze` and
+`mosquito plot` are built on it; docs/api.md shows it at work.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 from agent.errors import WireError
 from agent.extras import require
 from agent.keys import Keys
-from agent.messages import Event
+from agent.messages import INTRUDER_ID, Event
 from agent.perception import Kind, Phase
 from logs.reader import recorder_summary
 from logs.run import Run
@@ -45,6 +47,14 @@ def open_run(path: str | Path) -> RunData:
 def _f(x) -> float | None:
     x = float(x)
     return x if np.isfinite(x) else None
+
+
+def _who(e: Event) -> dict[str, Any]:
+    """The guardian an event names, and its intruder where the world names one (K > 1)."""
+    out = {"guardian": e.data.get("guardian")}
+    if "intruder" in e.data:
+        out["intruder"] = e.data["intruder"]
+    return out
 
 
 class RunData(Run):
@@ -79,7 +89,8 @@ class RunData(Run):
 
     @property
     def body_ids(self) -> np.ndarray:
-        """(B,) the recorded bodies' ids, ascending: the guardians, then the intruder (1000)"""
+        """(B,) the recorded bodies' ids, ascending: the guardians, then the intruders (1000,
+        1001, ...)"""
         return self.tracks.ids
 
     @cached_property
@@ -114,20 +125,51 @@ class RunData(Run):
 
     @property
     def intruder_id(self) -> int | None:
+        """the (first) intruder's id, None in a run without one"""
         j = self.tracks.intruder
         return None if j is None else int(self.body_ids[j])
 
     @property
     def intruder_pos(self) -> np.ndarray | None:
-        """(T, 2) the intruder's position [m], None in a run without one"""
+        """(T, 2) the (first) intruder's position [m], None in a run without one"""
         j = self.tracks.intruder
         return None if j is None else self.pos[:, j]
 
     @property
     def intruder_vel(self) -> np.ndarray | None:
-        """(T, 2) the intruder's velocity [m/s], None in a run without one"""
+        """(T, 2) the (first) intruder's velocity [m/s], None in a run without one"""
         j = self.tracks.intruder
         return None if j is None else self.vel[:, j]
+
+    @property
+    def intruder_ids(self) -> np.ndarray:
+        """(K,) every recorded intruder's id, ascending (1000, 1001, ...)"""
+        return self.body_ids[self.tracks.intruders]
+
+    @property
+    def intruders_pos(self) -> np.ndarray:
+        """(T, K, 2) every intruder's position [m] (the columns of `pos` for `intruder_ids`)"""
+        return self.pos[:, self.tracks.intruders]
+
+    @property
+    def intruders_vel(self) -> np.ndarray:
+        """(T, K, 2) every intruder's velocity [m/s]"""
+        return self.vel[:, self.tracks.intruders]
+
+    @cached_property
+    def intruder_strategies(self) -> dict[int, str]:
+        """intruder id -> its strategy's name, from the recorded scenario (empty if it does not
+        load, or names a plug-in not installed here)"""
+        if self.scenario is None:
+            return {}
+        from agent.errors import ConfigError
+        from agent.intruders import intruder_specs
+
+        try:
+            specs = intruder_specs(self.scenario)
+        except ConfigError:
+            return {}
+        return {INTRUDER_ID + s.index: s.strategy.name for s in specs}
 
     @property
     def acc(self) -> np.ndarray:
@@ -188,27 +230,76 @@ class RunData(Run):
 
     def capture(self) -> dict[str, Any]:
         """The outcome, from the world's ground-truth events (Definition 1): captured,
-        capturer, t_capture_s [s], every capture, pursuit start and escape, and the world's
-        run_end summary."""
-        captures = [{"guardian": e.data.get("guardian"), "t_s": e.t, "tick": e.tick}
-                    for e in self._events("capture")]
+        capturer, t_capture_s [s] (the first capture), every capture, pursuit start and escape,
+        and the world's run_end summary. With several intruders each capture, pursuit start
+        and escape names its `intruder`, and `intruders` (`intruder_outcomes()`) and
+        `captured_count` are added, as in the run_end summary."""
+        captures = [{**_who(e), "t_s": e.t, "tick": e.tick} for e in self._events("capture")]
         end = self._events("run_end")
-        return {"captured": bool(captures), "captures": captures,
-                "capturer": captures[0]["guardian"] if captures else None,
-                "t_capture_s": captures[0]["t_s"] if captures else None,
-                "pursuit_starts": [{"guardian": e.data.get("guardian"), "t_s": e.t}
-                                   for e in self._events("pursuit_start")],
-                "escapes": [{"guardian": e.data.get("guardian"), "t_s": e.t}
-                            for e in self._events("escape")],
-                "run_end": end[-1].data if end else None}
+        out = {"captured": bool(captures), "captures": captures,
+               "capturer": captures[0]["guardian"] if captures else None,
+               "t_capture_s": captures[0]["t_s"] if captures else None,
+               "pursuit_starts": [{**_who(e), "t_s": e.t} for e in self._events("pursuit_start")],
+               "escapes": [{**_who(e), "t_s": e.t} for e in self._events("escape")],
+               "run_end": end[-1].data if end else None}
+        if self.several_intruders:
+            per = self.intruder_outcomes()
+            out["intruders"] = per
+            out["captured_count"] = sum(1 for o in per if o["captured"])
+        return out
+
+    @cached_property
+    def several_intruders(self) -> bool:
+        """whether more than one intruder flew (in the poses, or named by the events)"""
+        return len(self._all_intruder_ids()) > 1
+
+    def _all_intruder_ids(self) -> list[int]:
+        named = {e.data["intruder"] for e in self.events if isinstance(e.data.get("intruder"), int)}
+        return sorted(set(self.intruder_ids.tolist()) | named)
+
+    def intruder_outcomes(self) -> list[dict[str, Any]]:
+        """Per intruder, by id, what the run_end summary's `intruders` holds, from the world's
+        events: id, strategy (the scenario's), captured, capturer (the first guardian to capture
+        it), t_capture_s [s], closest_approach_m (the nearest any guardian came [m], from the
+        closest_approach event, else from the recorded poses)."""
+        ids = self._all_intruder_ids()
+        first = ids[0] if ids else INTRUDER_ID
+        caps: dict[int, Event] = {}
+        for e in self._events("capture"):
+            caps.setdefault(e.data.get("intruder", first), e)  # in the world's order
+        closest: dict[int, Any] = {}
+        for e in self._events("closest_approach"):
+            for c in e.data.get("intruders", [dict(e.data, intruder=first)]):
+                closest[c.get("intruder")] = c.get("closest_m")
+        poses = {c["intruder"]: c["closest_m"] for c in self._closest_each()}
+        out = []
+        for i in ids:
+            e = caps.get(i)
+            out.append({"id": i, "strategy": self.intruder_strategies.get(i),
+                        "captured": e is not None,
+                        "capturer": None if e is None else e.data.get("guardian"),
+                        "t_capture_s": None if e is None else e.data.get("t_capture_s", e.t),
+                        "closest_approach_m": closest.get(i, poses.get(i))})
+        return out
 
     def closest_approach(self) -> dict[str, Any]:
-        """The intruder's closest approach to O and to each guardian [m], and when [s], from
-        the recorded poses."""
-        s = self.tracks
-        j = s.intruder
-        if j is None or s.ticks.size == 0:
+        """The (first) intruder's closest approach to O and to each guardian [m], and when [s],
+        from the recorded poses; with several intruders, `intruders` lists the same for each."""
+        each = self._closest_each()
+        if not each:
             return {"intruder": None}
+        out = dict(each[0])
+        if len(each) > 1:
+            out["intruders"] = each
+        return out
+
+    def _closest_each(self) -> list[dict[str, Any]]:
+        s = self.tracks
+        return [] if s.ticks.size == 0 else [self._closest(int(j)) for j in s.intruders]
+
+    def _closest(self, j: int) -> dict[str, Any]:
+        """The closest approach of the intruder in column j (of `tracks`)."""
+        s = self.tracks
         r_t = s.pos[:, j]
         to_o = np.sqrt(np.sum(r_t * r_t, axis=-1))
         i_o = int(np.nanargmin(to_o)) if np.isfinite(to_o).any() else None
@@ -252,11 +343,18 @@ class RunData(Run):
 
     def pursuit(self) -> dict[str, Any]:
         """Time in pursuit per guardian [s] (ticks with commanded phase pursuit, times dt)
-        and the pursuit intervals."""
+        and the pursuit intervals; with several intruders, `by_intruder`: who chased whom,
+        intruder id -> {guardian id: time pursuing it [s]}."""
         dt, c = self.dt, self.commanded
-        time_in = {str(int(g)): round(float(np.count_nonzero(c.phase[:, j] == Phase.PURSUIT))
-                                      * dt, 6) for j, g in enumerate(c.guardian_ids)}
-        return {"time_in_pursuit_s": time_in, "intervals": self.pursuit_intervals()}
+        on = c.phase == Phase.PURSUIT
+        time_in = {str(int(g)): round(float(np.count_nonzero(on[:, j])) * dt, 6)
+                   for j, g in enumerate(c.guardian_ids)}
+        out: dict[str, Any] = {"time_in_pursuit_s": time_in, "intervals": self.pursuit_intervals()}
+        if self.several_intruders:
+            out["by_intruder"] = {str(i): {str(int(g)): round(float(n) * dt, 6) for g, n in zip(
+                c.guardian_ids, np.count_nonzero(on & (c.target == i), axis=0), strict=True)
+                if n} for i in self._all_intruder_ids()}
+        return out
 
     def traffic(self) -> dict[str, Any]:
         """Message rates per key and per topic [1/s of the recording], per simulated second,

@@ -14,8 +14,10 @@ Channels (all in the frame "world"; positions [m], velocities [m/s], z = 0):
 
 Scene (Fig. 8a): each guardian a sphere coloured by its phase with an arrow for its velocity
 (length = speed x `arrow_s`) and its trail over the last `trail_s` (5 s, as in Fig. 8a); a
-pursuing guardian also carries its rho_p and rho_a rings (A2); the intruder in red with its arrow
-and trail; the protected point O in green. Series: radial speed v_r = v . r / |r| and tangential
+pursuing guardian also carries its rho_p and rho_a rings (A2); each intruder with its arrow and
+trail (a lone one in red, several each in its own colour, `intruder_colour`); from each pursuer a
+line to the body it chases (entity `pursuit/<id>`, in its target's colour: who chases whom); the
+protected point O in green. Series: radial speed v_r = v . r / |r| and tangential
 speed v_t = (r x v) / |r| about O, angular momentum h = r x v (eq. (16) drives it to h_des),
 distance to the intruder, and the h_des in force.
 """
@@ -33,6 +35,7 @@ from foxglove import channels as fc
 from foxglove import messages as fm
 
 from agent.config import Scenario
+from agent.messages import INTRUDER_ID
 from agent.perception import Phase
 from logs.frames import Frame, Note
 
@@ -46,6 +49,10 @@ PHASE_COLOURS: dict[int, tuple[float, float, float]] = {
     Phase.FAILSAFE: (0.80, 0.47, 0.65),  # reddish purple
 }
 INTRUDER_COLOUR = (0.84, 0.10, 0.11)  # red
+#: several intruders: one colour each by id (the first, 1000, red as a lone intruder)
+INTRUDER_COLOURS: tuple[tuple[float, float, float], ...] = (
+    INTRUDER_COLOUR, (0.58, 0.20, 0.75), (0.55, 0.35, 0.05), (0.10, 0.55, 0.55),
+    (0.95, 0.35, 0.60), (0.45, 0.50, 0.05))
 PROTECTED_COLOUR = (0.00, 0.62, 0.45)  # bluish green
 RHO_P_COLOUR = (0.90, 0.62, 0.00)
 RHO_A_COLOUR = (0.95, 0.90, 0.25)
@@ -79,6 +86,11 @@ class ViewStyle:
         p = scenario.perception
         kw.setdefault("body_diameter", 0.25 * p.rho_p)
         return cls(rho_p=p.rho_p, rho_a=p.rho_a, **kw)
+
+
+def intruder_colour(body_id: int) -> tuple[float, float, float]:
+    """The (r, g, b) of an intruder among several, by its id."""
+    return INTRUDER_COLOURS[(int(body_id) - INTRUDER_ID) % len(INTRUDER_COLOURS)]
 
 
 def _colour(rgb: tuple[float, float, float], a: float = 1.0) -> fm.Color:
@@ -126,6 +138,8 @@ class SceneRenderer:
         self._trail_c = {k: _colour(v, 0.6) for k, v in PHASE_COLOURS.items()}
         self._intruder_c, self._intruder_trail_c = _colour(INTRUDER_COLOUR), _colour(
             INTRUDER_COLOUR, 0.6)
+        self._intruders_c = {n: (_colour(c), _colour(c, 0.6), _colour(c, 0.85))
+                             for n, c in enumerate(INTRUDER_COLOURS)}
         self._white = _colour((1.0, 1.0, 1.0), 0.9)
         self._rho_p_c, self._rho_a_c = _colour(RHO_P_COLOUR, 0.9), _colour(RHO_A_COLOUR, 0.7)
         self._protected = self._protected_point()
@@ -167,12 +181,20 @@ class SceneRenderer:
         d = s.body_diameter
         arrow_kw = {"shaft_diameter": 0.2 * d, "head_length": 0.4 * d, "head_diameter": 0.45 * d}
         strip, loop = fm.LinePrimitiveLineType.LineStrip, fm.LinePrimitiveLineType.LineLoop
+        ids, pos = frame.ids.tolist(), frame.pos.tolist()
+        several = int(np.count_nonzero(frame.phase < 0)) > 1
+        chases = []
         for gid, ph, tgt, (x, y), (vx, vy) in zip(
-                frame.ids.tolist(), frame.phase.tolist(), frame.target.tolist(),
-                frame.pos.tolist(), frame.vel.tolist(), strict=True):
+                ids, frame.phase.tolist(), frame.target.tolist(), pos, frame.vel.tolist(),
+                strict=True):
             intruder = ph < 0
             pose = fm.Pose(position=fm.Vector3(x=x, y=y, z=0.0), orientation=self._identity)
-            colour = self._intruder_c if intruder else self._phase_c.get(ph, self._white)
+            if intruder and several:
+                colour, trail_i, _ = self._of_intruder(gid)
+            else:
+                colour, trail_i = self._intruder_c, self._intruder_trail_c
+            if not intruder:
+                colour = self._phase_c.get(ph, self._white)
             speed = math.hypot(vx, vy)
             arrows = []
             if speed > 1e-9:
@@ -180,7 +202,7 @@ class SceneRenderer:
                     pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=0.0),
                                  orientation=_yaw_quat(vx, vy)),
                     shaft_length=speed * s.arrow_s, color=colour, **arrow_kw))
-            trail_c = self._intruder_trail_c if intruder else self._trail_c.get(ph, self._white)
+            trail_c = trail_i if intruder else self._trail_c.get(ph, self._white)
             lines = [fm.LinePrimitive(type=strip, pose=self._origin, thickness=0.02,
                                       points=self._trail_points(gid, x, y), color=trail_c)]
             if ph == Phase.PURSUIT:  # the ranges of (A2) around a pursuer
@@ -189,13 +211,15 @@ class SceneRenderer:
                 lines.append(fm.LinePrimitive(type=loop, pose=pose, thickness=0.015,
                                               points=self._ring_a, color=self._rho_a_c))
             if intruder:
-                name, label, text = f"intruder/{gid}", self._kv_intruder, "T"
+                name, label = f"intruder/{gid}", self._kv_intruder
+                text = f"T{gid - INTRUDER_ID}" if several else "T"
             else:
                 name, text = f"guardian/{gid}", str(gid)
                 label = self._kv_phase.get(ph) or fm.KeyValuePair(key="phase", value=str(ph))
             meta = [label, tick]
             if tgt >= 0:
                 meta.append(fm.KeyValuePair(key="target", value=str(tgt)))
+                chases.append((gid, tgt, x, y))
             texts = [fm.TextPrimitive(
                 pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=0.8 * d), orientation=self._identity),
                 billboard=True, font_size=14.0, scale_invariant=True, color=self._white,
@@ -205,9 +229,28 @@ class SceneRenderer:
                 spheres=[fm.SpherePrimitive(pose=pose, size=self._intruder_body if intruder
                                             else self._body, color=colour)],
                 arrows=arrows, lines=lines, texts=texts))
+        where = dict(zip(ids, pos, strict=True))
+        for gid, tgt, x, y in chases:  # who chases whom
+            if tgt in where:
+                ents.append(self._chase(ts, tick, gid, tgt, (x, y), where[tgt]))
         return fm.SceneUpdate(
             deletions=[fm.SceneEntityDeletion(timestamp=ts, type=fm.SceneEntityDeletionType.All)],
             entities=ents)
+
+    def _of_intruder(self, gid: int) -> tuple[fm.Color, fm.Color, fm.Color]:
+        """body, trail and chase-line colours of an intruder among several"""
+        return self._intruders_c[(int(gid) - INTRUDER_ID) % len(INTRUDER_COLOURS)]
+
+    def _chase(self, ts: fm.Timestamp, tick: fm.KeyValuePair, gid: int, tgt: int,
+               a: tuple[float, float], b: tuple[float, float]) -> fm.SceneEntity:
+        """The line from pursuer gid (at a) to its target tgt (at b), in the target's colour."""
+        line = fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, pose=self._origin,
+                                thickness=0.015, color=self._of_intruder(tgt)[2],
+                                points=[fm.Point3(x=a[0], y=a[1], z=0.0),
+                                        fm.Point3(x=b[0], y=b[1], z=0.0)])
+        return fm.SceneEntity(timestamp=ts, frame_id=WORLD, id=f"pursuit/{gid}", lines=[line],
+                              metadata=[fm.KeyValuePair(key="guardian", value=str(gid)),
+                                        fm.KeyValuePair(key="target", value=str(tgt)), tick])
 
     def _protected_point(self) -> tuple:
         d = self.style.body_diameter

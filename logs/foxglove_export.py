@@ -85,13 +85,30 @@ def view_warnings(run: Run) -> list[str]:
     return warnings
 
 
+def several_intruders(run: Run) -> bool:
+    """Whether the recorded scenario flies more than one intruder (True if it does not load:
+    the views then decode every command, which shows the same, only slower)."""
+    if run.scenario is None:
+        return True
+    from agent.errors import ConfigError
+    from agent.intruders import intruder_specs
+
+    try:
+        return len(intruder_specs(run.scenario)) > 1
+    except ConfigError:
+        return True
+
+
 def samples(run: Run) -> Iterator[tuple[int, Any]]:
     """(log time [ns], decoded message) of the view topics in receive order; bad payloads are
     counted in `run.drops` and skipped. Commands are decoded only while a live parameter change
-    is not yet confirmed by every guardian's commands (`frames.CommandGate`)."""
+    is not yet confirmed by every guardian's commands (`frames.CommandGate`), or always with
+    several intruders: a pursuer may then switch targets without changing phase, which its
+    commands say and its statuses (sent on phase changes) do not."""
     gate = CommandGate()
-    for topic, log_time, msg in run.stream(VIEW_TOPICS,
-                                           keep=lambda topic: topic != "cmd" or gate.open):
+    every = several_intruders(run)
+    for topic, log_time, msg in run.stream(VIEW_TOPICS, keep=lambda topic: topic != "cmd"
+                                           or every or gate.open):
         gate.see(topic, msg)
         yield log_time, msg
 

@@ -2,11 +2,13 @@
 
 - Fig. 8a: every body's position at the end of the run with the trajectory of the last
   `tail_s` seconds (5 s in the paper), the protected point O and the perception ranges of the
-  pursuer;
+  pursuer; with several intruders, each in its own colour, and every stretch of a guardian's
+  tail spent pursuing an intruder drawn over in that intruder's colour (who chased whom);
 - Fig. 8b: the radial and tangential speed averaged over the guardians, |v_r| and |v_t| [m/s],
   against |h_des| [m^2/s] over time (the tangential speed follows |h_des|);
 - Fig. 9: the distance from each pursuer to its target during pursuit [m], with rho_p (where
-  pursuit starts) and rho_a (capture radius r_cap, Definition 1) marked.
+  pursuit starts) and rho_a (capture radius r_cap, Definition 1) marked (with several
+  intruders, coloured by the target).
 
 The panels draw what `logs.api.RunData` gives any notebook: the arrays, `speed_split()`,
 `pursuit_intervals()` and `distance()`.
@@ -21,6 +23,7 @@ import numpy as np
 
 from agent.errors import LogError
 from agent.extras import require
+from agent.messages import INTRUDER_ID
 from logs.api import RunData
 from logs.console import warn
 from logs.reader import McapLog, open_log
@@ -80,7 +83,9 @@ def trajectories(ax, run: RunData, tail_s: float, at_s: float | None = None) -> 
     reach = 1.0 if scenario is None else scenario.perception.rho_a
     half = max(float(np.max(np.abs(g))) if g.size else 0.0, reach) * 1.15
     r_t = run.intruder_pos
-    if r_t is not None:
+    if run.intruder_ids.size > 1:
+        _intruders(ax, run, lo, k, half)
+    elif r_t is not None:
         ax.plot(r_t[lo:k + 1, 0], r_t[lo:k + 1, 1], "--", lw=1.2, color="crimson")
         x, y = r_t[k]
         if np.isfinite(x) and max(abs(x), abs(y)) <= half:
@@ -101,6 +106,44 @@ def trajectories(ax, run: RunData, tail_s: float, at_s: float | None = None) -> 
                  fontsize=10)
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
+
+
+def intruder_colour(body_id: int):
+    """The colour of an intruder with several (the first, 1000, crimson as when alone)."""
+    return INTRUDER_COLOURS[(int(body_id) - INTRUDER_ID) % len(INTRUDER_COLOURS)]
+
+
+#: intruders' colours (matplotlib names), the first as a lone intruder's
+INTRUDER_COLOURS = ("crimson", "darkviolet", "darkgoldenrod", "teal", "saddlebrown", "deeppink",
+                    "olive", "navy")
+
+
+def _intruders(ax, run: RunData, lo: int, k: int, half: float) -> None:
+    """Every intruder's track and position in its colour (labelled with its id and who chased
+    it), and the guardians' pursuit stretches in [lo, k] in the colour of their target."""
+    pos = run.pos
+    chasers: dict[int, list[int]] = {}
+    for iv in run.pursuit_intervals():
+        g, tgt = iv["guardian"], iv["target"]
+        j = run.column(g)
+        a, b = max(iv["start"], lo), min(iv["end"], k + 1)
+        if j is None or tgt < 0 or a >= b:
+            continue
+        if g not in chasers.setdefault(tgt, []):
+            chasers[tgt].append(g)
+        ax.plot(pos[a:b, j, 0], pos[a:b, j, 1], "-", lw=3.0, alpha=0.55,
+                color=intruder_colour(tgt), solid_capstyle="round")
+    for i in run.intruder_ids.tolist():
+        j, colour = run.column(i), intruder_colour(i)
+        ax.plot(pos[lo:k + 1, j, 0], pos[lo:k + 1, j, 1], "--", lw=1.2, color=colour)
+        who = chasers.get(i)
+        label = f"intruder {i}" + (f", chased by {', '.join(map(str, sorted(who)))}" if who
+                                   else "")
+        x, y = pos[k, j]
+        if np.isfinite(x) and max(abs(x), abs(y)) <= half:
+            ax.plot(x, y, "^", ms=7, color=colour, label=label)
+        elif np.isfinite(x):
+            ax.plot([], [], "^", color=colour, label=f"{label} (off view at {x:.1f}, {y:.1f})")
 
 
 def speeds(ax, run: RunData) -> None:
@@ -128,12 +171,23 @@ def pursuit_distance(ax, run: RunData) -> None:
     """Fig. 9: distance from each pursuer to its target during pursuit, rho_p and rho_a."""
     scenario = run.scenario
     intervals = run.pursuit_intervals()
+    several = run.intruder_ids.size > 1
+    labelled: set[int] = set()
     for iv in intervals:
         if run.column(iv["guardian"]) is None or run.column(iv["target"]) is None:
             continue
         a, b = iv["start"], iv["end"]
-        ax.plot(run.t[a:b], run.distance(iv["guardian"], iv["target"])[a:b], lw=1.2,
-                label=f"guardian {iv['guardian']}")
+        d = run.distance(iv["guardian"], iv["target"])[a:b]
+        if several:  # one legend entry per target, the pursuer's id at the start of its curve
+            tgt = iv["target"]
+            ax.plot(run.t[a:b], d, lw=1.2, color=intruder_colour(tgt),
+                    label=None if tgt in labelled else f"chasing intruder {tgt}")
+            labelled.add(tgt)
+            if np.isfinite(d[0]):
+                ax.annotate(str(iv["guardian"]), (run.t[a], d[0]), fontsize=7, xytext=(-2, 2),
+                            textcoords="offset points", ha="right", color=intruder_colour(tgt))
+        else:
+            ax.plot(run.t[a:b], d, lw=1.2, label=f"guardian {iv['guardian']}")
     if scenario is not None:
         p = scenario.perception
         ax.axhline(p.rho_p, ls=":", color="grey", label=r"$\rho_p$")

@@ -4,9 +4,10 @@
 samples are decoded the first time a reader asks for them (`load` decodes all the topics it is
 given in one pass over the file) and kept: `poses`, `clocks`, `events`, `statuses`, `params`,
 `commands_by_guardian`, ... `tracks` gives the bodies as dense arrays (one row per tick or mocap
-frame, one column per body), `commanded` what the guardians' commands say per tick. A view that
-needs every topic in receive order streams them (`stream`), keeping nothing. Payloads that do
-not decode are counted in `drops`, never raised.
+frame, one column per body: the guardians, then every intruder), `commanded` what the guardians'
+commands say per tick (phase, target, ...). A view that needs every topic in receive order
+streams them (`stream`), keeping nothing. Payloads that do not decode are counted in `drops`,
+never raised.
 """
 
 from __future__ import annotations
@@ -72,6 +73,8 @@ class Tracks:
     """(T, B, 2) velocities [m/s, world frame], NaN where absent"""
     phase: np.ndarray | None = None
     """(T, B) the phase a view shows (from frames, `from_frames`), -1 for intruders and absent"""
+    target: np.ndarray | None = None
+    """(T, B) the body id each pursuer chases in the view (from frames), -1 for none"""
 
     @classmethod
     def from_cells(cls, cells: Iterable[PoseCell]) -> Tracks:
@@ -103,15 +106,17 @@ class Tracks:
         pos = np.full((k, b, 2), np.nan)
         vel = np.full_like(pos, np.nan)
         phase = np.full((k, b), -1, dtype=np.int64)
+        target = np.full_like(phase, -1)
         kinds = np.full(b, int(Kind.UNKNOWN), dtype=np.int64)
         for n, f in enumerate(frames):
             cols = [col[int(i)] for i in f.ids.tolist()]
             pos[n, cols] = f.pos
             vel[n, cols] = f.vel
             phase[n, cols] = f.phase
+            target[n, cols] = f.target
             kinds[cols] = f.kinds
         ticks = np.array([f.tick for f in frames], dtype=np.int64)
-        return cls(ticks, np.array([f.t for f in frames]), ids, kinds, pos, vel, phase)
+        return cls(ticks, np.array([f.t for f in frames]), ids, kinds, pos, vel, phase, target)
 
     @property
     def guardians(self) -> np.ndarray:
@@ -123,6 +128,11 @@ class Tracks:
         """column index of the (first) intruder, or None"""
         idx = np.flatnonzero(self.kinds == Kind.INTRUDER)
         return int(idx[0]) if idx.size else None
+
+    @property
+    def intruders(self) -> np.ndarray:
+        """column indices (into ids) of every intruder, by id"""
+        return np.flatnonzero(self.kinds == Kind.INTRUDER)
 
     @property
     def is_intruder(self) -> np.ndarray:
