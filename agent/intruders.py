@@ -248,28 +248,37 @@ def _evasive(params: Any, body: Body, s: IntruderState, t1: float, sensed: Sense
     """Constant speed v_T, turning at most at the rate u_max / v_T (a lateral acceleration of
     u_max): toward the direction away from the guardians it senses (the sum of the unit
     directions from each, weighted by 1 / distance), or, once clear, back to its course
-    heading, which it takes exactly when it is within one tick's turn of it."""
-    c, dt = s.course, body.dt
-    d = sensed.pos - s.pos[..., None, :]
-    d2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+    heading, which it takes exactly when it is within one tick's turn of it. Until it first
+    senses a guardian it is on its course, r0 + v t exactly; only the bodies that have are
+    integrated (the same bits, less work)."""
+    c = s.course
     threat = np.any(sensed.mask, axis=-1)
-    w = np.where(sensed.mask, 1.0 / np.maximum(d2, _D2_FLOOR), 0.0)
+    active = threat | (s.mode > 0)
+    pos1 = c.r0 + c.v * t1
+    v1 = c.v.copy()
+    if not active.any():
+        return IntruderState(pos1, v1, c, s.mode)
+    rows = np.nonzero(active)
+    n = sensed.mask.shape[-1]
+    g_pos = np.broadcast_to(sensed.pos, (*active.shape, n, 2))[rows]
+    mask = np.broadcast_to(sensed.mask, (*active.shape, n))[rows]
+    pos, vel, cv, sees = s.pos[rows], s.vel[rows], c.v[rows], threat[rows]
+    dt = body.dt
+    d = g_pos - pos[:, None, :]
+    d2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+    w = np.where(mask, 1.0 / np.maximum(d2, _D2_FLOOR), 0.0)
     away = -np.sum(w[..., None] * d, axis=-2)
-    heading = np.arctan2(s.vel[..., 1], s.vel[..., 0])
-    want = np.where(threat, np.arctan2(away[..., 1], away[..., 0]),
-                    np.arctan2(c.v[..., 1], c.v[..., 0]))
+    heading = np.arctan2(vel[:, 1], vel[:, 0])
+    want = np.where(sees, np.arctan2(away[:, 1], away[:, 0]), np.arctan2(cv[:, 1], cv[:, 0]))
     diff = np.remainder(want - heading + math.pi, 2.0 * math.pi) - math.pi
-    step = body.u_max / body.speed * dt
-    h1 = heading + np.clip(diff, -step, step)
-    v1 = body.speed * np.stack([np.cos(h1), np.sin(h1)], axis=-1)
-    home = ~threat & (np.abs(diff) <= step)  # clear, and its course heading is within a turn
-    v1 = np.where(home[..., None], c.v, v1)
-    pos1 = s.pos + 0.5 * (s.vel + v1) * dt
-    evaded = (s.mode > 0) | threat
-    on_course = ~evaded[..., None]
-    pos1 = np.where(on_course, c.r0 + c.v * t1, pos1)  # exactly straight until first threat
-    v1 = np.where(on_course, c.v, v1)
-    return IntruderState(pos1, v1, c, evaded.astype(np.int8))
+    turn = body.u_max / body.speed * dt
+    h1 = heading + np.clip(diff, -turn, turn)
+    new_v = body.speed * np.stack([np.cos(h1), np.sin(h1)], axis=-1)
+    home = ~sees & (np.abs(diff) <= turn)  # clear, and its course heading is within a turn
+    new_v = np.where(home[:, None], cv, new_v)
+    pos1[rows] = pos + 0.5 * (vel + new_v) * dt
+    v1[rows] = new_v
+    return IntruderState(pos1, v1, c, active.astype(np.int8))
 
 
 @dataclass(frozen=True)
