@@ -114,6 +114,7 @@ import numpy as np
 from agent.cells import Cell, cells_of
 from agent.config import Scenario
 from agent.errors import ConfigError
+from agent.intruders import intruder_specs
 from agent.messages import INTRUDER_ID, PoseCell
 
 RUN, GROUND_STATION, HIL = "run", "ground-station", "hil"
@@ -385,16 +386,20 @@ def _refusal(kind: str, context: str) -> str:
     return f"`{_COMMAND[context]}` cannot apply it ({why}); use it with {where}"
 
 
-def _targets(i: int, kind: str, e: dict[str, Any], n: int, context: str) -> dict[str, Any]:
-    """The agents, bodies or vehicles a fault names, checked against the swarm."""
+def _targets(i: int, kind: str, e: dict[str, Any], n: int, context: str, k: int = 1
+             ) -> dict[str, Any]:
+    """The agents, bodies or vehicles a fault names, checked against the swarm (n guardians,
+    k intruders: bodies INTRUDER_ID..INTRUDER_ID + k - 1)."""
     guardians = set(range(n))
     if kind in AGENT_KINDS:
         return {"agents": _ids(i, "agents", e.get("agents"), guardians,
                                f"guardians of this swarm (0..{n - 1})")}
     if kind in BODY_KINDS:
         if context == RUN:
-            return {"bodies": _ids(i, "bodies", e.get("bodies"), guardians | {INTRUDER_ID},
-                                   f"bodies of this swarm (0..{n - 1}, {INTRUDER_ID})")}
+            last = f"..{INTRUDER_ID + k - 1}" if k > 1 else ""
+            return {"bodies": _ids(i, "bodies", e.get("bodies"),
+                                   guardians | set(range(INTRUDER_ID, INTRUDER_ID + k)),
+                                   f"bodies of this swarm (0..{n - 1}, {INTRUDER_ID}{last})")}
         return {"bodies": _ids(i, "bodies", e.get("bodies"), guardians,
                                f"vehicles of this flight (guardians 0..{n - 1}; the intruder "
                                "is virtual on the ground station, not a Motive body)")}
@@ -492,7 +497,8 @@ def plan_from_dict(data: dict[str, Any], scenario: Scenario, context: str = RUN)
             if end <= start:
                 raise ConfigError(f"fault {i} ({kind}): until_s = {until:g} must be after "
                                   f"at_s = {at:g} by at least one tick ({dt:g} s)")
-        kw = _targets(i, kind, e, n, context) | _params(i, kind, e)
+        kw = _targets(i, kind, e, n, context, len(intruder_specs(scenario))) | \
+            _params(i, kind, e)
         if kind == "stall":
             until = at + kw["stall_s"]
         if kind == "motive_restart":

@@ -99,6 +99,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--multicast", action="store_true",
                    help="stream NatNet by multicast on loopback (default: unicast)")
     p.add_argument("--no-intruder", action="store_true")
+    from agent.intruders import add_intruder_args
+
+    add_intruder_args(p)
     p.add_argument("--bypass-agents", action="store_true",
                    help="benchmark baseline: no agent processes, zero commands on every frame")
     p.add_argument("--faults", default=None, metavar="FILE",

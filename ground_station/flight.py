@@ -3,7 +3,7 @@
 WAITING (every vehicle tracked, every serial link up, every agent's liveliness token up) ->
 arm -> TAKEOFF (altitude hold to z_des and position hold where each vehicle stands) -> after
 `hover_hold_s` within `hover_tol_m` of z_des and below `hover_vz`: MISSION (t = 0: the virtual
-intruder starts, unless the flight has none, the agents' commands fly, `run_start`) -> after the
+intruders start, unless the flight has none, the agents' commands fly, `run_start`) -> after the
 mission length `run_end` (which also stops the agents) -> LANDING (z_des descends at
 `land_rate`) -> below `landed_z`, or after `land_timeout_s`: throttle cut, disarm, DONE. The
 settings are the vehicles file's `[flight]` (`vehicles.FlightConfig`). The station holds one
@@ -20,10 +20,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from agent.config import Aim, Scenario
+from agent.config import Scenario
 from ground_station import sticks
 from ground_station.poses import Pose
-from ground_station.referee import Referee, SwarmStats, draw_intruder
+from ground_station.referee import Referee, SwarmStats
 from ground_station.vehicles import FlightConfig
 
 
@@ -82,7 +82,7 @@ class FlightSequencer:
         """mocap time at the start of the landing [s]"""
         self.hover_since: float | None = None
         self.referee: Referee | None = None
-        """the intruder's referee, from the mission's start; never without an intruder"""
+        """the intruders' referee, from the mission's start; never without intruders"""
         self.stats = SwarmStats()
         self.done = threading.Event()
 
@@ -129,11 +129,18 @@ class FlightSequencer:
         start = {"agents": self.n, "seed": self.seed, "t0": t0, "src": "gs",
                  "intruder": self.intruder, "duration_s": self.duration}
         if self.intruder:
-            pos0 = np.array([self.vehicles[i].pose.pos for i in range(self.n)])
-            aim = pos0 if self.scenario.intruder.aim is Aim.GUARDIAN else None
-            r0, v = draw_intruder(self.scenario, self.seed, aim)
-            self.referee = Referee(self.scenario, r0, v)
-            start.update(intruder_r0=list(map(float, r0)), intruder_v=list(map(float, v)))
+            poses = [self.vehicles[i].pose for i in range(self.n)]
+            pos0 = np.array([p.pos for p in poses])
+            vel0 = np.array([p.vel for p in poses])
+            ref = Referee.draw(self.scenario, self.seed, pos0, vel0, [p.valid for p in poses])
+            self.referee = ref
+            r0, v = ref.course
+            start.update(intruder_r0=list(map(float, r0[0])), intruder_v=list(map(float, v[0])))
+            if ref.k > 1:
+                start["intruders"] = [
+                    {"id": int(iid), "strategy": spec.strategy.name,
+                     "r0": list(map(float, r0[j])), "v": list(map(float, v[j]))}
+                    for j, (iid, spec) in enumerate(zip(ref.ids, ref.fleet.specs, strict=True))]
         self.t0 = t0
         with self.phase_lock:
             self.phase = FlightPhase.MISSION

@@ -3,7 +3,7 @@
 Threads: NatNet receive (`natnet.client`: each frame, after the drill's injected faults
 (`drill.Drill`) and the stream's accounting (`natnet.stream.FrameStream`: lost, bursts, Motive
 restarts), its rigid bodies -> planar poses watched for frozen, missing and untracked bodies
-(`poses.BodyWatch`), plus the virtual intruder during the mission, published by
+(`poses.BodyWatch`), plus the virtual intruders during the mission, published by
 `agent.pose_server.PoseServer` exactly as the world publishes them), the Zenoh command callback
 (a guardian's Command -> `sticks.mix` -> its Arduino's channels frame at once), one thread per
 serial link (status frames, reconnecting: `serial_link.py`), the main loop (the flight's
@@ -363,12 +363,13 @@ class Station:
         phase, t0, referee = flight.phase, flight.t0, flight.referee
         mission_t = t - t0 if t0 is not None else None
         if phase is FlightPhase.MISSION and referee is not None:
-            r_t, v_t = referee.intruder(mission_t)
-            ids.append(INTRUDER_ID)
-            kinds.append(int(Kind.INTRUDER))
-            pos.append(tuple(r_t))
-            vel.append(tuple(v_t))
-            valid.append(True)
+            r_t, v_t = referee.intruders(mission_t)
+            for j, iid in enumerate(referee.ids):
+                ids.append(int(iid))
+                kinds.append(int(Kind.INTRUDER))
+                pos.append(tuple(r_t[j]))
+                vel.append(tuple(v_t[j]))
+                valid.append(True)
         self._publish_poses(tick, t, ids, kinds, pos, vel, valid)
         self.c["frames"] += 1
         if phase is FlightPhase.MISSION and self.opts.bypass_agents:
@@ -424,25 +425,27 @@ class Station:
             idx = idx[np.argsort(ids_a[idx])]
             out.append(PoseCell.build("gs", tick, t, (cx, cy), ids_a[idx], kinds_a[idx],
                                       pos_a[idx], vel_a[idx], valid_a[idx]))
-        live = [int(i) for i, ok in zip(ids, valid, strict=True) if ok and i != INTRUDER_ID]
+        live = [int(i) for i, ok in zip(ids, valid, strict=True) if ok and i < INTRUDER_ID]
         self.server.publish(tick, t, out, live)
 
     def _referee(self, ref, t: float, frame: int) -> None:
-        """The swarm's statistics, and with an intruder its referee (encounters, captures)."""
+        """The swarm's statistics, and with intruders their referee (encounters, captures)."""
         pos = np.zeros((self.n, 2))
         vel = np.zeros((self.n, 2))
         valid = np.zeros(self.n, dtype=bool)
-        chasing = np.zeros(self.n, dtype=bool)
+        k = ref.k if ref is not None else 0
+        chasing = np.zeros((self.n, k), dtype=bool)  # [i, j]: i targets INTRUDER_ID + j
         for gid, v in self.vehicles.items():
             p, cmd = v.pose, v.cmd
             if p is not None:
                 pos[gid], vel[gid], valid[gid] = p.pos, p.vel, p.valid
-            if cmd is not None and cmd.phase == Phase.PURSUIT and cmd.target == INTRUDER_ID:
-                chasing[gid] = True
+            if cmd is not None and cmd.phase == Phase.PURSUIT and cmd.target is not None \
+                    and 0 <= cmd.target - INTRUDER_ID < k:
+                chasing[gid, cmd.target - INTRUDER_ID] = True
         if ref is not None:
             for ev in ref.update(t, pos, vel, valid, chasing):
                 self.tele.event(ev.kind, dict(ev.data, frame=frame))
-        pursued = ref.pursued if ref is not None else np.zeros(self.n, dtype=bool)
+        pursued = ref.pursued.any(axis=1) if ref is not None else np.zeros(self.n, dtype=bool)
         self.flight.stats.update(t, pos, vel, valid, pursued)
 
     # ---- what the flight sequencer drives -------------------------------------------------------

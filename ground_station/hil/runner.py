@@ -43,6 +43,7 @@ from typing import Any
 
 from agent.config import load_scenario, scenario_toml, toml_text
 from agent.errors import RunError
+from agent.intruders import intruder_overrides
 from agent.keys import Keys
 from agent.progress import bar as progress_bar
 from agent.progress import wanted
@@ -130,6 +131,9 @@ class Hil:
             overrides["seed"] = args.seed
         if args.duration is not None:
             overrides["timing.duration_s"] = args.duration
+        overrides.update(intruder_overrides(getattr(args, "intruders", None),
+                                            getattr(args, "intruder_strategy", None),
+                                            getattr(args, "assignment", None)))
         self.scenario = load_scenario(args.scenario, overrides)  # refused before anything starts
         self.n = self.scenario.swarm.n
         self.faults = None

@@ -67,7 +67,7 @@ def check_frames(run: Run, scenario, seed: int | None, mode: str | None) -> dict
                 out.append(_mismatch("clock", key, k, "live", list(c.live), list(live)))
         elif fr.src == "gs":
             live = {i for cl in by_tick.get(k, ()) for i, ok in _flags(fr, cl, k)
-                    if ok and i != INTRUDER_ID}
+                    if ok and i < INTRUDER_ID}
             if sorted(c.live) != sorted(live):
                 out.append(_mismatch("clock", key, k, "live", list(c.live), sorted(live)))
     if model is not None:
