@@ -8,10 +8,11 @@ Runs exactly the documented sweeps, through the same code as the CLI:
     mosquito sweep testbed --json DATA/testbed.json --plot IMG/testbed.png
     mosquito sweep sensitivity --search --json DATA/sensitivity.json --plot IMG/sensitivity.png
     mosquito sweep fig5 --gamma 0.5 --v-hi 4 --json DATA/fig5_gamma0.5_wide.json
+    mosquito sweep intruders --trials 500 --json DATA/intruders.json --plot IMG/intruders.png
 
 The JSON files (with their full configuration and seed) go to DATA (default docs/data: they are
 committed, so every number the README and docs/reproduction.md quote can be checked without a
-rerun); the PNGs to IMG (default docs/img). About 30 minutes on 2 cores.
+rerun); the PNGs to IMG (default docs/img). About 40 minutes on 2 cores.
 
     .venv/bin/python bench/make_figures.py [--img docs/img] [--data docs/data] [--only fig5 ...]
 """
@@ -32,6 +33,7 @@ RUNS = {
     "testbed": ["testbed"],
     "sensitivity": ["sensitivity", "--search"],
     "fig5_gamma0.5_wide": ["fig5", "--gamma", "0.5", "--v-hi", "4"],  # JSON only
+    "intruders": ["intruders", "--trials", "500"],
 }
 #: runs whose JSON the report quotes but whose picture it does not show
 NO_PLOT = {"fig5_gamma0.5_wide"}

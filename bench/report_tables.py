@@ -1,8 +1,9 @@
 """The tables of docs/reproduction.md (Fig. 5, Fig. 6, the two capture criteria, the sensitivity
-maps), printed from the committed sweep results in docs/data, so that the report quotes the JSON
-and nothing else.
+maps, several intruders), printed from the committed sweep results in docs/data, so that the
+report quotes the JSON and nothing else.
 
-    .venv/bin/python bench/report_tables.py [--data docs/data] [--only fig5 fig6 sensitivity]
+    .venv/bin/python bench/report_tables.py [--data docs/data]
+        [--only fig5 fig6 sensitivity intruders]
 
 tests/test_reproduction_data.py checks that every line this prints is in docs/reproduction.md.
 Regenerate the JSON itself with bench/make_figures.py (the commands are in the report).
@@ -164,6 +165,80 @@ def sensitivity_rows(r: dict) -> list[str]:
     return [line for part in parts for line in (*part, "")][:-1]
 
 
+def _cells(r: dict) -> dict[tuple, dict]:
+    return {(c["gamma"], c["strategy"], c["assignment"], c["k"]): c for c in r["cells"]}
+
+
+def intruders_capture_rows(r: dict) -> list[str]:
+    """Per (Gamma, strategy, rule), for each K: P(every body) / P(at least one) / mean fraction
+    captured under Definition 1."""
+    cells = _cells(r)
+    rows = ["| Gamma (orbit) | strategy | rule | " + " | ".join(f"K = {k}" for k in r["ks"])
+            + " |", "|---|---|---|" + "---|" * len(r["ks"])]
+    for o in r["orbits"]:
+        g = o["gamma"]
+        for s in r["strategies"]:
+            for a in r["assignments"]:
+                x = [cells[g, s, a, k]["capture"] for k in r["ks"]]
+                rows.append(f"| {g:g} ({o['orbit_of_gamma']:g}) | {s} | {a} | " + " | ".join(
+                    f"{c['p_all']:.3f} / {c['p_any']:.3f} / {c['mean_fraction']:.3f}"
+                    for c in x) + " |")
+    return rows
+
+
+def intruders_align_rows(r: dict) -> list[str]:
+    """Per (Gamma, strategy), for each K and rule: P(at least one body aligned) under eq. (6),
+    none / nearer."""
+    cells = _cells(r)
+    rules = " / ".join(r["assignments"])
+    rows = ["| Gamma | strategy | " + " | ".join(f"K = {k}: {rules}" for k in r["ks"]) + " |",
+            "|---|---|" + "---|" * len(r["ks"])]
+    for g in r["gammas"]:
+        for s in r["strategies"]:
+            rows.append(f"| {g:g} | {s} | " + " | ".join(" / ".join(
+                f"{cells[g, s, a, k]['align']['p_any']:.3f}" for a in r["assignments"])
+                for k in r["ks"]) + " |")
+    return rows
+
+
+def intruders_effect_rows(r: dict) -> list[str]:
+    """nearer - none of P(every body captured), Definition 1, paired on the same seeds."""
+    eff = {(e["gamma"], e["strategy"], e["k"]): e for e in r["assignment_effect"]}
+    rows = ["| Gamma | strategy | " + " | ".join(f"K = {k}" for k in r["ks"]) + " |",
+            "|---|---|" + "---|" * len(r["ks"])]
+    for g in r["gammas"]:
+        for s in r["strategies"]:
+            rows.append(f"| {g:g} | {s} | " + " | ".join(
+                _pm(eff[g, s, k]["capture"]["all"]) for k in r["ks"]) + " |")
+    return rows
+
+
+def intruders_reference_rows(r: dict, data: Path) -> list[str]:
+    """K = 1 straight/none on the Fig. 5 sweeps' seeds against their committed optimum."""
+    rows = ["| Gamma | orbit (R_min, v_max) | seeds | this study, K = 1 straight, none | "
+            "docs/data/fig5_gamma*.json best |", "|---|---|---|---|---|"]
+    for x in r["reference"]:
+        f5 = load(data, f"fig5_gamma{x['gamma']:g}")
+        b = f5["best"] if f5 else None
+        ref = "-" if b is None else f"{b['p']:.3f} ({b['k']}/{b['n']})"
+        rows.append(f"| {x['gamma']:g} | ({x['r_min']:.3f} m, {x['v_max']:.3f} m/s) | "
+                    f"{x['seed']} .. {x['seed'] + x['trials'] - 1} | {x['p_capture']:.3f} "
+                    f"({x['k_capture']}/{x['trials']}) | {ref} |")
+    return rows
+
+
+def intruders_rows(r: dict, data: Path) -> list[str]:
+    """Every table of the several-intruders section, blank-line separated, and the largest
+    95 % half-widths."""
+    half = {m: max((c["capture"][f"ci95_{m}"][1] - c["capture"][f"ci95_{m}"][0]) / 2
+                   for c in r["cells"]) for m in ("all", "any", "fraction")}
+    parts = [intruders_reference_rows(r, data), intruders_capture_rows(r),
+             intruders_align_rows(r), intruders_effect_rows(r),
+             [f"Largest 95 % half-width, Definition 1: {half['all']:.3f} (P(all)), "
+              f"{half['any']:.3f} (P(any)), {half['fraction']:.3f} (fraction, Hoeffding)."]]
+    return [line for part in parts for line in (*part, "")][:-1]
+
+
 def load(data: Path, name: str) -> dict | None:
     path = data / f"{name}.json"
     return json.loads(path.read_text()) if path.exists() else None
@@ -181,13 +256,17 @@ def tables(data: Path, only: list[str] | None = None) -> dict[str, list[str]]:
     sens = load(data, "sensitivity")
     if sens and (not only or "sensitivity" in only):
         out["sensitivity"] = sensitivity_rows(sens)
+    intr = load(data, "intruders")
+    if intr and (not only or "intruders" in only):
+        out["intruders"] = intruders_rows(intr, data)
     return out
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=ROOT / "docs" / "data")
-    ap.add_argument("--only", nargs="*", choices=("fig5", "fig6", "sensitivity"), default=None)
+    ap.add_argument("--only", nargs="*", choices=("fig5", "fig6", "sensitivity", "intruders"),
+                    default=None)
     a = ap.parse_args()
     for name, rows in tables(a.data, a.only).items():
         print(f"<!-- {name}: bench/report_tables.py --only {name} -->")

@@ -2,7 +2,8 @@
 
 Imports stay light (argparse) so `mosquito --help` is fast; each handler lives with its domain
 code and is imported when the command runs: `simulator.launcher.run_command`,
-`simulator.world.main`, `simulator.param.send_param`, `simulator.sweep_report.run`.
+`simulator.world.main`, `simulator.param.send_param`, `simulator.sweep_report.run`
+(`sweep intruders`: `simulator.intruder_study.run`).
 """
 
 from __future__ import annotations
@@ -153,7 +154,45 @@ def _register_sweep(subparsers: argparse._SubParsersAction) -> None:
                     help="also the best orbit of a small eps x omega set (with each Gamma's "
                     "Fig. 6 optimum) per (N, Gamma)")
     _common(se, trials=1000, scenario="fig5")
+    _register_intruders(sub)
     p.set_defaults(handler=_sweep)
+
+
+def _intruders(args: argparse.Namespace) -> int:
+    from simulator.intruder_study import run
+
+    return run(args)
+
+
+def _register_intruders(sub: argparse._SubParsersAction) -> None:
+    from agent.progress import add_progress_args
+
+    it = sub.add_parser("intruders", help="several intruders: P(all), P(any) and the fraction "
+                        "captured over K, strategy, Gamma and the assignment rule (issue 16)",
+                        description="The Fig. 5 swarm at the committed Fig. 5 optima against K "
+                        "intruders of each strategy (simulator/intruder_study.py).")
+    it.add_argument("--ks", type=_floats, default=None, help="comma list of K (1,2,3,4); a "
+                    "decoy's K counts pairs")
+    it.add_argument("--strategies", type=_names, default=None,
+                    help="comma list of installed strategies (straight,offset,weave,evasive,"
+                    "decoy)")
+    it.add_argument("--gammas", type=_floats, default=None, help="comma list (0.3,0.5,0.9,1.2)")
+    it.add_argument("--assignments", type=_names, default=None,
+                    help="comma list of rules (none,nearer)")
+    it.add_argument("--trials", type=int, default=400, help="trials per cell (400)")
+    it.add_argument("--seed", type=int, default=0, help="trial k uses seed + k (default 0)")
+    it.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    it.add_argument("--scenario", default="fig5", help="base preset or TOML file (fig5)")
+    it.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario value, e.g. gains.b=5 (repeatable)")
+    it.add_argument("--out", type=Path, default=None, metavar="JSON",
+                    help="write the result (with its full configuration and seed) here")
+    it.add_argument("--plot", type=Path, default=None, metavar="PNG", help="draw the figure")
+    it.add_argument("--json", dest="json_out", nargs="?", const="-", default=None,
+                    metavar="OUT", help="print the result as JSON (no OUT, or '-'), or write "
+                    "it to OUT as the other sweeps do")
+    add_progress_args(it)
+    it.set_defaults(handler=_intruders)
 
 
 def _optimum(p: argparse.ArgumentParser, *, fresh: int) -> None:
@@ -188,6 +227,10 @@ def _floats(text: str) -> list[float]:
     except ValueError:
         msg = f"{text!r} is not a comma-separated list of numbers"
         raise argparse.ArgumentTypeError(msg) from None
+
+
+def _names(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
 
 
 def _opt_float(text: str) -> float | None:

@@ -1,5 +1,5 @@
 """Sweep results as arrays: `load_sweep(path)` reads the JSON of `mosquito sweep fig5 | fig6 |
-testbed | sensitivity` (docs/data holds the committed ones).
+testbed | sensitivity | intruders` (docs/data holds the committed ones).
 
 A `Sweep` holds the file's tables, each a set of numpy arrays over named axes, e.g. Fig. 5's
 `map`: `p_capture[i, j]` at `r_min[i]`, `v_max[j]`. A null in the JSON (an infeasible orbit, the
@@ -45,6 +45,8 @@ TABLES: dict[str, dict[str, _Spec]] = {
              "maps": _Spec("", ("alpha", "gamma", "eps", "omega"),
                            rename={"maps": "p_capture", "maps_align": "p_align"}),
              "regions": _Spec("regions", ("alpha",))},
+    "intruders": {"cells": _Spec("cells", ("gamma", "strategy", "k", "assignment"), rows=True),
+                  "effect": _Spec("assignment_effect", ("gamma", "strategy", "k"), rows=True)},
     "sensitivity": {"n": _Spec("n_map", ("n_guardians", "gamma")),
                     "miss": _Spec("miss_map", ("miss_fraction", "gamma"))},
     "testbed": {"curve": _Spec("curve", ("latency_s",)),
@@ -199,14 +201,39 @@ def _table(name: str, src: dict, spec: _Spec, top: dict) -> tuple[Table, set[str
 
 
 def _rows_table(name: str, rows: list, spec: _Spec) -> Table:
-    """A table of records: the axis is one field of each, the other fields its values."""
-    (axis,) = spec.axes
+    """A table of records: the axes are fields of each, the other fields its values. With
+    several axes the records must cover their grid exactly once (the intruder study's cells:
+    Gamma x strategy x K x rule); the values are then arrays over that grid."""
     rows = [r for r in rows if isinstance(r, dict)]
     columns: dict[str, list] = {}
     for key in dict.fromkeys(k for r in rows for k in r):
         columns.update(_flatten(spec.rename.get(key, key), [r.get(key) for r in rows]))
-    axes = {axis: _axis(columns.pop(axis))}
-    values = {k: a for k, v in columns.items() if (a := _array(v, (len(rows),))) is not None}
+    if len(spec.axes) == 1:
+        axes = {spec.axes[0]: _axis(columns.pop(spec.axes[0]))}
+        values = {k: a for k, v in columns.items() if (a := _array(v, (len(rows),))) is not None}
+        return Table(name, axes, values)
+    nested = [k for k, v in columns.items() if _records(v, len(v))]
+    while nested:  # records within records (the rule's effect: capture.all.difference)
+        for k in nested:
+            columns.update(_flatten(k, columns.pop(k)))
+        nested = [k for k, v in columns.items() if _records(v, len(v))]
+    keys = [columns.pop(a) for a in spec.axes]
+    levels = [list(dict.fromkeys(k)) for k in keys]
+    shape = tuple(len(lv) for lv in levels)
+    index = tuple(np.array([lv.index(x) for x in k]) for lv, k in zip(levels, keys, strict=True))
+    flat = np.ravel_multi_index(index, shape)
+    if len(rows) != int(np.prod(shape)) or np.unique(flat).size != len(rows):
+        raise ConfigError(f"table {name!r}: its {len(rows)} records do not cover the grid of "
+                          f"{' x '.join(spec.axes)} ({' x '.join(map(str, shape))}) once each")
+    axes = {a: _axis(lv) for a, lv in zip(spec.axes, levels, strict=True)}
+    values = {}
+    for k, v in columns.items():
+        a = _array(v, (len(rows),))
+        if a is None:
+            continue
+        grid = np.full((*shape, *a.shape[1:]), np.nan)
+        grid.reshape(-1, *a.shape[1:])[flat] = a
+        values[k] = grid
     return Table(name, axes, values)
 
 

@@ -24,7 +24,8 @@ def _report_tables():
     return mod
 
 
-@pytest.mark.parametrize("name", ["fig5_gamma0.5", "fig5_gamma0.9", "fig6", "testbed"])
+@pytest.mark.parametrize("name", ["fig5_gamma0.5", "fig5_gamma0.9", "fig6", "testbed",
+                                  "intruders"])
 def test_committed_results_carry_their_configuration(name):
     r = json.loads((DATA / f"{name}.json").read_text())
     assert {"scenario", "seed", "trials", "seed_rule", "version", "options"} <= set(r)
@@ -34,7 +35,7 @@ def test_committed_results_carry_their_configuration(name):
 def test_every_quoted_table_is_the_committed_json():
     report = (ROOT / "docs" / "reproduction.md").read_text()
     tables = _report_tables().tables(DATA)
-    assert set(tables) == {"fig5", "fig6", "sensitivity"}
+    assert set(tables) == {"fig5", "fig6", "sensitivity", "intruders"}
     for name, rows in tables.items():
         for row in rows:
             assert row in report, f"docs/reproduction.md lacks this {name} row: {row}"
@@ -67,3 +68,24 @@ def test_the_sensitivity_maps_fly_the_committed_fig6_optima():
     for j, gamma in enumerate(r["gamma"]):
         opt = r["optima"][i][j]["capture"]
         assert FIG6_OPTIMA[gamma] == pytest.approx((opt["eps"], opt["omega"]), abs=1e-9)
+
+
+def test_the_intruder_study_flies_the_committed_fig5_optima_and_reproduces_them():
+    """FIG5_OPTIMA, FIG5_SEED and FIG5_TRIALS are the committed Fig. 5 sweeps'; the study's
+    K = 1 straight/none reference on those seeds captured exactly as many as they did."""
+    from simulator import intruder_study as st
+    from simulator.results import load_sweep
+
+    r = json.loads((DATA / "intruders.json").read_text())
+    assert [x["gamma"] for x in r["reference"]] == [g for g in r["gammas"]
+                                                    if g in st.FIG5_OPTIMA]
+    for gamma, (r_min, v_max) in st.FIG5_OPTIMA.items():
+        f5 = load_sweep(DATA / f"fig5_gamma{gamma:g}.json").meta
+        b = f5["best"]
+        assert (b["r_min"], b["v_max"]) == (r_min, v_max)
+        assert (f5["seed"], f5["trials"], b["n"]) == (st.FIG5_SEED, st.FIG5_TRIALS,
+                                                      st.FIG5_TRIALS)
+        ref = next(x for x in r["reference"] if x["gamma"] == gamma)
+        assert (ref["r_min"], ref["v_max"], ref["seed"], ref["trials"]) == (
+            r_min, v_max, f5["seed"], f5["trials"])
+        assert ref["k_capture"] == b["k"] and ref["p_capture"] == b["p"]
