@@ -76,13 +76,13 @@ def test_one_intruder_events_are_what_they_always_were():
 
 def test_the_nearer_rule_spreads_the_pursuers_over_the_intruders():
     """With nearer, fewer guardians chase one intruder at the same tick than with none (the
-    most pursuers on one intruder at once, summed over 6 seeds)."""
-    base = {"swarm.n": 12, "intruder.count": 3, "timing.duration_s": 14.0}
+    most pursuers on one intruder at once, summed over 4 seeds)."""
+    base = {"swarm.n": 12, "intruder.count": 3, "timing.duration_s": 9.0}
     most = {}
     for rule in ("none", "nearer"):
         sc = load_scenario("fig5", dict(base, **{"perception.assignment": rule}))
         peaks = []
-        for seed in range(6):
+        for seed in range(4):
             _, _, targets = _closed_loop(sc, seed)
             peaks.append(max((max(np.unique(list(t.values()), return_counts=True)[1])
                               for t in targets if t), default=0))

@@ -51,7 +51,8 @@ def test_two_waves_run_record_and_verify_bit_for_bit(waves, tmp_path, mode):
     rec = tmp_path / f"{mode}.mcap"
     procs = Procs()
     try:
-        extra = ["--realtime"] if mode == "realtime" else []
+        # real time: the first wave only (6 s of wall clock); lockstep: both
+        extra = ["--realtime", "--duration", "6"] if mode == "realtime" else []
         rc, out, err = _mosquito(procs, "run", "--scenario", str(waves), "--seed", str(SEED),
                                  "--record", str(rec), "--json", "--swarm",
                                  unique_swarm(f"waves-{mode[:4]}"), *extra)
@@ -61,6 +62,7 @@ def test_two_waves_run_record_and_verify_bit_for_bit(waves, tmp_path, mode):
     finally:
         procs.close()
     per = summary["intruders"]
+    assert summary["ticks"] == (300 if mode == "realtime" else 450)
     assert [o["id"] for o in per] == [INTRUDER_ID + j for j in range(4)]
     assert [o["strategy"] for o in per] == ["evasive", "evasive", "decoy", "decoy"]
     assert summary["captured_count"] == sum(o["captured"] for o in per)
