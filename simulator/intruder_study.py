@@ -24,10 +24,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +38,7 @@ from agent.intruders import intruder_specs, strategy
 from simulator.batch import align_speeds, trial_seeds
 from simulator.reproduce import FIG_HOLD_S, orbit_cell
 from simulator.stats import clopper_pearson, hoeffding_halfwidth, paired_difference
+from simulator.sweep import execute
 
 #: Gamma -> the Fig. 5 optimum (R_min [m], v_max [m/s]) under simulated pursuit, as stored in
 #: docs/data/fig5_gamma<Gamma>.json (``best``; ``mosquito sweep fig5 --gamma G``: 20 x 20
@@ -87,22 +86,6 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
             "aligned": np.asarray(out.aligned(v0)), "t_capture": np.asarray(out.t_capture)}
 
 
-def _execute(tasks: list[dict[str, Any]], workers: int | None, bar):
-    workers = workers or os.cpu_count() or 1
-    if workers == 1 or len(tasks) == 1:
-        for t in tasks:
-            res = run_task(t)
-            bar.update(t["count"])
-            yield res
-        return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run_task, t) for t in tasks]
-        for fut in as_completed(futures):
-            res = fut.result()
-            bar.update(len(res["captured"]))
-            yield res
-
-
 def run_study_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *, trials: int,
                     seed: int, workers: int | None = None, progress: bool | None = None,
                     desc: str = "intruders") -> list[dict[str, np.ndarray]]:
@@ -122,7 +105,8 @@ def run_study_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *, trial
                     "aligned": np.zeros((trials, kb), dtype=bool),
                     "t_capture": np.full((trials, kb), np.nan)})
     with bar(trials * len(cells), desc, "trial", enabled=progress) as b:
-        for res in _execute(tasks, workers, b):
+        for _task, res in execute(run_task, tasks, workers):
+            b.update(len(res["captured"]))
             sl = slice(res["start"], res["start"] + len(res["captured"]))
             for key in ("captured", "aligned", "t_capture"):
                 out[res["cell"]][key][sl] = res[key]

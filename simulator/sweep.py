@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
@@ -211,10 +211,12 @@ def _progress(total: int, desc: str, enabled: bool | None):
     return bar(total, desc, "trial", enabled=enabled)
 
 
-def _execute(tasks: list[dict[str, Any]], workers: int | None, dask: str | None,
-             bar) -> Iterable[list[dict[str, Any]]]:
-    """Yield each task's result as it completes."""
-    size = {id(t): sum(u["count"] for u in t["units"]) for t in tasks}
+def execute(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int | None,
+            dask: str | None = None) -> Iterable[tuple[Any, Any]]:
+    """Yield (task, fn(task)) for every task, in completion order: in this process (workers
+    1, or one task), in a pool of `workers` processes (None: all cores), or on the Dask
+    scheduler at address `dask`. `fn` must be picklable (a module-level function). Shared by
+    every sweep (`run_cells`, `simulator.intruder_study`)."""
     if dask:
         from agent.extras import require
 
@@ -222,25 +224,20 @@ def _execute(tasks: list[dict[str, Any]], workers: int | None, dask: str | None,
         Client, dask_completed = distributed.Client, distributed.as_completed
 
         with Client(dask, timeout="10s") as client:
-            futures = client.map(run_task, tasks, pure=False)
+            futures = client.map(fn, tasks, pure=False)
+            index = {f.key: t for f, t in zip(futures, tasks, strict=True)}
             for fut in dask_completed(futures):
-                res = fut.result()
-                bar.update(sum(r["n"] for r in res))
-                yield res
+                yield index[fut.key], fut.result()
         return
     workers = workers or os.cpu_count() or 1
     if workers == 1 or len(tasks) == 1:
         for t in tasks:
-            res = run_task(t)
-            bar.update(size[id(t)])
-            yield res
+            yield t, fn(t)
         return
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run_task, t) for t in tasks]
+        futures = {pool.submit(fn, t): t for t in tasks}
         for fut in as_completed(futures):
-            res = fut.result()
-            bar.update(sum(r["n"] for r in res))
-            yield res
+            yield futures[fut], fut.result()
 
 
 def run_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *,
@@ -270,7 +267,8 @@ def run_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *,
     k_al = np.zeros(len(cells), dtype=np.int64)
     k_bd = np.zeros(len(cells), dtype=np.int64)
     with _progress(sum(counts), desc, progress) as bar:
-        for res in _execute(tasks, workers, dask, bar):
+        for _task, res in execute(run_task, tasks, workers, dask):
+            bar.update(sum(r["n"] for r in res))
             for r in res:
                 c = r["cell"]
                 k[c] += r["k"]
