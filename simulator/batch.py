@@ -37,7 +37,7 @@ motion up to that tick, which the pursuit of others does not change where guardi
 avoid each other. A trial that ends at its capture may still hold later first encounters, so
 `simulate(align=v_stop)` keeps each trial running until its eq. (6) outcome is fixed as well:
 some guardian met the intruder at a relative speed <= v_stop, or every guardian that has not
-met it can no longer (`_unreachable`), or the horizon. Every other field of the outcome is the
+met it can no longer (`unreachable`), or the horizon. Every other field of the outcome is the
 same bits as without it (the extra ticks come after the capture is decided).
 """
 
@@ -248,11 +248,11 @@ def reach(r: np.ndarray, v: np.ndarray, k: float, u: float) -> np.ndarray:
 def _escaped(rule: str | None, scenario: Scenario, pos: np.ndarray, vel: np.ndarray,
              r_t: np.ndarray, v_t: np.ndarray, pursuing: np.ndarray) -> np.ndarray:
     """(A,) True where nobody pursues and no guardian can come within rho_p of the intruder
-    (`_unreachable` over all of them)."""
-    return ~np.any(pursuing, axis=-1) & _unreachable(rule, scenario, pos, vel, r_t, v_t)
+    (`unreachable` over all of them)."""
+    return ~np.any(pursuing, axis=-1) & unreachable(rule, scenario, pos, vel, r_t, v_t)
 
 
-def _unreachable(rule: str | None, scenario: Scenario, pos: np.ndarray, vel: np.ndarray,
+def unreachable(rule: str | None, scenario: Scenario, pos: np.ndarray, vel: np.ndarray,
                  r_t: np.ndarray, v_t: np.ndarray, unmet: np.ndarray | None = None
                  ) -> np.ndarray:
     """(A,) True where no guardian of `unmet` (A, N; None: all) can come within rho_p of the
@@ -370,7 +370,6 @@ def _advance(scenario: Scenario, p: LawParams, live: _Live, r_t: np.ndarray,
     one call with lambda = known. The swarming call and the step run over blocks of
     CHUNK_GUARDIANS guardians: their dozens of temporaries then stay in the cache.
     """
-    veh, dt = scenario.vehicle, scenario.timing.dt
     st, v_t = live.state, live.v_t
     nb = (_neighbours(scenario, st.pos, st.vel, r_t, v_t, live.known)
           if p.k_avoid > 0 or (p.law is not None and p.law.neighbours) else (None, None, None))
@@ -379,7 +378,17 @@ def _advance(scenario: Scenario, p: LawParams, live: _Live, r_t: np.ndarray,
         sub_nb = tuple(x[pairs] for x in nb) if nb[0] is not None else nb
         chase = guardian_accel(st.pos[pairs], st.vel[pairs], 1.0, r_t[pairs[0]], v_t[pairs[0]],
                                *sub_nb, p)
-    size, n = live.known.shape
+    live.state = integrate(scenario, p, st, nb, pairs, chase, noise)
+
+
+def integrate(scenario: Scenario, p: LawParams, st: VehicleState, nb: tuple, pairs: tuple,
+              chase: np.ndarray | None, noise: np.ndarray | None) -> VehicleState:
+    """Eq. (13) as swarming for every guardian of `st` (trials, N), the pursuers' `chase`
+    accelerations (already computed, rows of `pairs` sorted) put in their place, and the
+    vehicle model, over blocks of CHUNK_GUARDIANS guardians, in place. `nb`: the neighbours of
+    eq. (14) (or Nones). Shared by this engine and `simulator.multi`."""
+    veh, dt = scenario.vehicle, scenario.timing.dt
+    size, n = st.pos.shape[:2]
     block = max(1, CHUNK_GUARDIANS // max(n, 1))
     acc, pipe = np.empty_like(st.acc), np.empty_like(st.pipe)
     for lo in range(0, size, block):
@@ -392,7 +401,7 @@ def _advance(scenario: Scenario, p: LawParams, live: _Live, r_t: np.ndarray,
         out = step(VehicleState(st.pos[s], st.vel[s], st.acc[s], st.pipe[:, s]), a, veh, dt,
                    None if noise is None else noise[s], inplace=True)
         acc[s], pipe[:, s] = out.acc, out.pipe
-    live.state = VehicleState(st.pos, st.vel, acc, pipe)
+    return VehicleState(st.pos, st.vel, acc, pipe)
 
 
 def _noise_generators(scenario: Scenario, seeds: np.ndarray) -> list[np.random.Generator]:
@@ -546,7 +555,7 @@ def simulate(scenario: Scenario, trials: Trials, params: LawParams | None = None
                 rows = np.flatnonzero(done & (live.v_min > align))
                 if rows.size:
                     st = live.state
-                    done[rows] = _unreachable(rule, scenario, st.pos[rows], st.vel[rows],
+                    done[rows] = unreachable(rule, scenario, st.pos[rows], st.vel[rows],
                                               r_t[rows], live.v_t[rows], ~live.met[rows])
             if done.any():
                 t_end[live.idx[done]] = t1

@@ -43,8 +43,8 @@ from agent.controller import Bodies, MemoryState, decide
 from agent.intruders import STRAIGHT, Course, Intruders, IntruderState
 from agent.messages import INTRUDER_ID
 from agent.perception import Phase, update_identity, yielded
-from simulator.batch import CHECK_EVERY, CHUNK_GUARDIANS, _unreachable, escape_rule
-from simulator.dynamics import VehicleState, initial_state, step
+from simulator.batch import CHECK_EVERY, CHUNK_GUARDIANS, escape_rule, integrate, unreachable
+from simulator.dynamics import VehicleState, initial_state
 from simulator.initial import draw_guardians, draw_intruders, place_guardians, place_intruders
 from simulator.model import WorldModel
 
@@ -132,13 +132,13 @@ def _finished(captured: np.ndarray, held: np.ndarray, v_min: np.ndarray, remaini
 def _gone(rule: str | None, scenario: Scenario, g_pos: np.ndarray, g_vel: np.ndarray,
           i_pos: np.ndarray, i_vel: np.ndarray) -> np.ndarray:
     """(A,) True where no guardian (A, N, 2) can come within rho_p of any intruder (A, K, 2)
-    any more (`simulator.batch._unreachable` for each): for trials where nobody pursues and
+    any more (`simulator.batch.unreachable` for each): for trials where nobody pursues and
     every intruder flies a straight line, so nothing can happen any more, not even a first
     encounter. Captured intruders count too: a guardian that took one up again would leave
     the swarming orbit that bounds its reach."""
     out = np.ones(g_pos.shape[0], dtype=bool)
     for j in range(i_pos.shape[1]):
-        out &= _unreachable(rule, scenario, g_pos, g_vel, i_pos[:, j], i_vel[:, j])
+        out &= unreachable(rule, scenario, g_pos, g_vel, i_pos[:, j], i_vel[:, j])
     return out
 
 
@@ -233,7 +233,6 @@ def _advance(scenario: Scenario, p: LawParams, st: VehicleState, ist: IntruderSt
     """Eq. (13) and the vehicle model for every guardian, in place (`simulator.batch._advance`
     with the pursuers' targets among K intruders): one swarming call of `guardian_accel` over
     blocks of CHUNK_GUARDIANS guardians and one pursuit call (lambda = 1) for `pairs`."""
-    veh, dt = scenario.vehicle, scenario.timing.dt
     nb = (_neighbours(scenario, st.pos, st.vel, ist)
           if p.k_avoid > 0 or (p.law is not None and p.law.neighbours) else (None, None, None))
     chase = None
@@ -242,20 +241,7 @@ def _advance(scenario: Scenario, p: LawParams, st: VehicleState, ist: IntruderSt
         sub_nb = tuple(x[pairs] for x in nb) if nb[0] is not None else nb
         chase = guardian_accel(st.pos[pairs], st.vel[pairs], 1.0, ist.pos[pairs[0], tg],
                                ist.vel[pairs[0], tg], *sub_nb, p)
-    size, n = target.shape
-    block = max(1, CHUNK_GUARDIANS // max(n, 1))
-    acc, pipe = np.empty_like(st.acc), np.empty_like(st.pipe)
-    for lo in range(0, size, block):
-        s = slice(lo, lo + block)
-        a = guardian_accel(st.pos[s], st.vel[s], 0.0, None, None,
-                           *(x[s] if x is not None else None for x in nb), p)
-        if chase is not None:  # the pursuers of this block: pairs are sorted by row
-            i0, i1 = np.searchsorted(pairs[0], (lo, lo + block))
-            a[pairs[0][i0:i1] - lo, pairs[1][i0:i1]] = chase[i0:i1]
-        out = step(VehicleState(st.pos[s], st.vel[s], st.acc[s], st.pipe[:, s]), a, veh, dt,
-                   None if noise is None else noise[s], inplace=True)
-        acc[s], pipe[:, s] = out.acc, out.pipe
-    return VehicleState(st.pos, st.vel, acc, pipe)
+    return integrate(scenario, p, st, nb, pairs, chase, noise)
 
 
 def _initial(scenario: Scenario, fleet: Intruders, seeds: np.ndarray
