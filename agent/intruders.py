@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from agent.errors import ConfigError
-from agent.plugins import NoParams, Registered, build_params, load_group
+from agent.plugins import NoParams, Registered, build_params, find, load_group
 
 #: the entry-point group of intruder strategies
 GROUP = "mosquito.intruders"
@@ -340,12 +340,7 @@ def registry() -> dict[str, Registered]:
 
 def strategy(name: str) -> IntruderStrategy:
     """The strategy called `name`, or a ConfigError listing those installed."""
-    found = registry().get(name)
-    if found is None:
-        raise ConfigError(f"unknown intruder strategy {name!r}: installed are "
-                          f"{', '.join(sorted(registry()))} (`mosquito strategies` lists them; "
-                          f"a plug-in registers under the entry-point group {GROUP!r})")
-    return found.obj
+    return find(GROUP, registry(), name, "intruder strategy")
 
 
 # ---- the intruders of a scenario -------------------------------------------------------------

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from agent.errors import ConfigError
-from agent.plugins import NoParams, build_params, load_group
+from agent.plugins import NoParams, build_params, find, load_group
 
 #: the entry-point group of swarming laws
 GROUP = "mosquito.laws"
@@ -74,12 +74,7 @@ def registry():
 
 def law(name: str) -> SwarmLaw:
     """The law called `name`, or a ConfigError listing those installed."""
-    found = registry().get(name)
-    if found is None:
-        raise ConfigError(f"unknown swarming law {name!r}: installed are "
-                          f"{', '.join(sorted(registry()))} (`mosquito strategies` lists them; "
-                          f"a plug-in registers under the entry-point group {GROUP!r})")
-    return found.obj
+    return find(GROUP, registry(), name, "swarming law")
 
 
 def resolve(scenario) -> tuple[SwarmLaw | None, Any]:

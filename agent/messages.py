@@ -318,7 +318,8 @@ class Command(Message):
 
 @schema
 class Status(Message):
-    """A guardian's state and counters (every few ticks, on every phase change and on every switch of target)."""
+    """A guardian's state and counters (every few ticks, on every phase change and on every
+    switch of target)."""
 
     TOPIC: ClassVar[str] = "status"
     id: int = wired(_int)

@@ -63,6 +63,16 @@ def load_group(group: str, kind: type, builtin: Mapping[str, Any]) -> dict[str, 
     return out
 
 
+def find(group: str, installed: Mapping[str, Registered], name: str, what: str) -> Any:
+    """The object registered as `name`, or a ConfigError that lists those installed."""
+    found = installed.get(name)
+    if found is None:
+        raise ConfigError(f"unknown {what} {name!r}: installed are "
+                          f"{', '.join(sorted(installed))} (`mosquito strategies` lists them; "
+                          f"a plug-in registers under the entry-point group {group!r})")
+    return found.obj
+
+
 def build_params(cls: type, raw: Mapping[str, Any], where: str) -> Any:
     """A strategy's (or law's) parameter dataclass from a TOML table, each value checked."""
     if not dataclasses.is_dataclass(cls):
