@@ -35,7 +35,7 @@ from agent.config import Aim, Scenario
 from agent.intruders import Intruders, IntruderState
 from agent.messages import INTRUDER_ID
 from simulator.initial import initial_guardians, initial_intruders
-from simulator.outcome import CaptureTracker
+from simulator.outcome import CaptureTracker, intruder_outcomes
 
 
 def draw_intruders(scenario: Scenario, seed: int, measured_pos0: np.ndarray | None
@@ -172,10 +172,7 @@ class Referee:
 
     def capturer(self, j: int = 0) -> int | None:
         """The guardian that captured intruder j first (lowest id on a tie), or None."""
-        captured = self.tracker.captured[:, j]
-        if not captured.any():
-            return None
-        return int(np.argmin(np.where(captured, self.tracker.t_capture[:, j], np.inf)))
+        return self.tracker.capturer(j)
 
     def _closest(self, j: int) -> float | None:
         finite = self.closest[:, j][np.isfinite(self.closest[:, j])]
@@ -183,18 +180,9 @@ class Referee:
 
     def intruder_outcomes(self) -> list[dict[str, Any]]:
         """Per intruder: {id, strategy, captured, capturer, t_capture_s, closest_approach_m}."""
-        out = []
-        for j, spec in enumerate(self.fleet.specs):
-            who = self.capturer(j)
-            out.append({
-                "id": int(self.ids[j]),
-                "strategy": spec.strategy.name,
-                "captured": who is not None,
-                "capturer": who,
-                "t_capture_s": None if who is None else float(self.tracker.t_capture[who, j]),
-                "closest_approach_m": self._closest(j),
-            })
-        return out
+        return intruder_outcomes(self.tracker, self.ids,
+                                 [spec.strategy.name for spec in self.fleet.specs],
+                                 [self._closest(j) for j in range(len(self.ids))])
 
     def summary(self) -> dict[str, Any]:
         """The first intruder's outcome, as with one intruder, then `intruders` (each one's)

@@ -40,7 +40,7 @@ from agent.messages import INTRUDER_ID, PoseCell
 from agent.perception import Kind
 from simulator.dynamics import VehicleState, initial_state, step
 from simulator.initial import initial_guardians, initial_intruders
-from simulator.outcome import CaptureTracker
+from simulator.outcome import CaptureTracker, intruder_outcomes
 
 
 @dataclass(frozen=True)
@@ -206,11 +206,7 @@ class WorldModel:
     # ---- outcome ------------------------------------------------------------------------------
     def capturer(self, j: int = 0) -> int | None:
         """The guardian that captured intruder j first (lowest id on a tie), or None."""
-        captured = self.tracker.captured[:, j]
-        if not captured.any():
-            return None
-        t_cap = np.where(captured, self.tracker.t_capture[:, j], np.inf)
-        return int(np.argmin(t_cap))
+        return self.tracker.capturer(j)
 
     def _closest(self, j: int) -> dict[str, Any]:
         col = self.closest_guardian[:, j]
@@ -231,18 +227,10 @@ class WorldModel:
 
     def intruder_outcomes(self) -> list[dict[str, Any]]:
         """Per intruder: {id, strategy, captured, capturer, t_capture_s, closest_approach_m}."""
-        out = []
-        for j, spec in enumerate(self.fleet.specs):
-            who = self.capturer(j)
-            out.append({
-                "id": int(self.intruder_ids[j]),
-                "strategy": spec.strategy.name,
-                "captured": who is not None,
-                "capturer": who,
-                "t_capture_s": None if who is None else float(self.tracker.t_capture[who, j]),
-                "closest_approach_m": float(np.min(self.closest_guardian[:, j])),
-            })
-        return out
+        return intruder_outcomes(self.tracker, self.intruder_ids,
+                                 [spec.strategy.name for spec in self.fleet.specs],
+                                 [float(np.min(self.closest_guardian[:, j]))
+                                  for j in range(self.k)])
 
     def summary(self) -> dict[str, Any]:
         """The outcome of the run so far (the world's run_end event carries it): the first

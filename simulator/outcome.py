@@ -9,7 +9,9 @@ events) and the Monte Carlo engine both use `CaptureTracker`, so they decide ali
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -47,3 +49,29 @@ class CaptureTracker:
     def any_captured(self) -> np.ndarray:
         """(...) whether any guardian of each trial has captured."""
         return np.any(self.captured, axis=-1)
+
+    def capturer(self, j: int = 0) -> int | None:
+        """For a tracker over (guardians, intruders): the guardian that captured intruder j
+        first (lowest id on a tie), or None."""
+        captured = self.captured[:, j]
+        if not captured.any():
+            return None
+        return int(np.argmin(np.where(captured, self.t_capture[:, j], np.inf)))
+
+
+def intruder_outcomes(tracker: CaptureTracker, ids: Sequence[int], strategies: Sequence[str],
+                      closest: Sequence[float | None]) -> list[dict[str, Any]]:
+    """Per intruder j: {id, strategy, captured, capturer, t_capture_s, closest_approach_m},
+    from a (guardians, intruders) tracker; what the world's and the referee's summaries list."""
+    out = []
+    for j, (iid, name) in enumerate(zip(ids, strategies, strict=True)):
+        who = tracker.capturer(j)
+        out.append({
+            "id": int(iid),
+            "strategy": name,
+            "captured": who is not None,
+            "capturer": who,
+            "t_capture_s": None if who is None else float(tracker.t_capture[who, j]),
+            "closest_approach_m": closest[j],
+        })
+    return out
