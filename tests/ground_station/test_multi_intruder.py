@@ -26,10 +26,10 @@ from ground_station.hil.fake_arduino import FakeArduino, PtyPort
 from ground_station.hil.fake_motive import FakeMotive
 from ground_station.referee import Referee, draw_intruders
 from ground_station.station import Station, StationOptions
-from ground_station.vehicles import VEHICLES_DIR, vehicles_from_dict
+from ground_station.vehicles import vehicles_from_dict
 from simulator.initial import initial_guardians, intruder_line
 from simulator.outcome import CaptureTracker
-from tests.ground_station.test_station import HOVER, N, Plant
+from tests.ground_station.test_station import HOVER, N, Plant, loopback_vehicles
 from tests.support import endpoint, wait_for
 
 SEED = 13
@@ -208,7 +208,6 @@ def test_faults_may_name_every_intruder_of_a_run():
 
 @pytest.fixture
 def rig(swarm_name):
-    import tomllib
 
     motive = FakeMotive(command_port=0, multicast=False)
     boards, ports, threads = [], [], []
@@ -220,12 +219,7 @@ def rig(swarm_name):
         boards.append(board)
         ports.append(port)
         threads.append(th)
-    data = tomllib.loads((VEHICLES_DIR / "testbed.toml").read_text())
-    data["mocap"].update(server="127.0.0.1", local="127.0.0.1", transport="unicast",
-                         command_port=motive.command_port, velocity_filter=1.0, timeout_s=0.3)
-    data["serial"].update(command_timeout_s=0.75)
-    data["vehicle"] = [{"id": i, "rigid_body": i + 1, "serial": ports[i].name}
-                       for i in range(N)]
+    data = loopback_vehicles(motive, ports)
     scenario = _scenario(THREE)
     ep = endpoint()
     router = open_session(make_config("router", [], [ep]))

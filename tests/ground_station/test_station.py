@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+import tomllib
 
 import numpy as np
 import pytest
@@ -61,10 +62,21 @@ class Plant:
         self._t.join(2)
 
 
+def loopback_vehicles(motive, ports) -> dict:
+    """The testbed vehicles file on loopback: the fake Motive, one pty per vehicle. Timeouts are
+    3x the lab's: this process runs the plant, the boards and the station at once, on a loaded
+    machine, and a 100 ms stall must not read as a lost body."""
+    data = tomllib.loads((VEHICLES_DIR / "testbed.toml").read_text())
+    data["mocap"].update(server="127.0.0.1", local="127.0.0.1", transport="unicast",
+                         command_port=motive.command_port, velocity_filter=1.0, timeout_s=0.3)
+    data["serial"].update(command_timeout_s=0.75)
+    data["vehicle"] = [{"id": i, "rigid_body": i + 1, "serial": port.name}
+                       for i, port in enumerate(ports)]
+    return data
+
+
 @pytest.fixture
 def rig(swarm_name):
-    import tomllib
-
     motive = FakeMotive(command_port=0, multicast=False)
     boards, ports, frames, threads = [], [], [], []
     for _ in range(N):
@@ -77,15 +89,7 @@ def rig(swarm_name):
         ports.append(port)
         frames.append(got)
         threads.append(t)
-    data = tomllib.loads((VEHICLES_DIR / "testbed.toml").read_text())
-    # timeouts 3x the lab's: this process runs the plant, the boards and the station at once,
-    # on a loaded machine, and a 100 ms stall must not read as a lost body
-    data["mocap"].update(server="127.0.0.1", local="127.0.0.1", transport="unicast",
-                         command_port=motive.command_port, velocity_filter=1.0, timeout_s=0.3)
-    data["serial"].update(command_timeout_s=0.75)
-    data["vehicle"] = [{"id": i, "rigid_body": i + 1, "serial": ports[i].name}
-                       for i in range(N)]
-    vcfg = vehicles_from_dict(data)
+    vcfg = vehicles_from_dict(loopback_vehicles(motive, ports))
     scenario = with_overrides(load_scenario("testbed"), {"swarm.n": N, "seed": SEED})
     ep = endpoint()
     router = open_session(make_config("router", [], [ep]))
