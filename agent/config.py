@@ -122,6 +122,13 @@ class GainsConfig:
     """collision-avoidance gain K_avoid of eq. (14) [m^2/s^2]; 0 disables F_avoid"""
     rho_avoid: float = 0.0
     """collision-avoidance range rho_avoid of eq. (14) [m]"""
+    k_align: float = 0.0
+    """velocity-alignment gain K_align [1/s] (beyond the paper, docs/theory.md): F_align =
+    K_align (mean perceived teammate velocity within rho_align - v_i) while swarming; 0
+    disables F_align"""
+    rho_align: float | None = None
+    """velocity-alignment range rho_align [m], 0 < rho_align <= rho_a ((A1) perceives
+    velocities within rho_a only); None: perception.rho_a"""
 
 
 @dataclass(frozen=True)
@@ -437,6 +444,11 @@ def validate(s: Scenario) -> None:
     _non_negative("gains.rho_avoid", g.rho_avoid)
     if g.k_avoid > 0 and g.rho_avoid <= 0:
         raise ConfigError(f"gains.rho_avoid = {g.rho_avoid} must be > 0 when gains.k_avoid > 0")
+    _non_negative("gains.k_align", g.k_align)
+    if g.rho_align is not None and not 0 < g.rho_align <= p.rho_a:
+        raise ConfigError(f"gains.rho_align = {g.rho_align} must satisfy 0 < rho_align <= "
+                          f"perception.rho_a = {p.rho_a} (assumption A1: velocities are "
+                          "perceived within rho_a only)")
     if w.n < 1:
         raise ConfigError(f"swarm.n = {w.n} must be at least 1")
     if w.n > MAX_GUARDIANS:

@@ -128,6 +128,39 @@ def avoid_force(
     return k_avoid * np.sum(terms, axis=-2)  # eq. (14)
 
 
+def align_force(
+    v: np.ndarray,
+    r: np.ndarray,
+    r_nb: np.ndarray,
+    v_nb: np.ndarray,
+    nb_mask: np.ndarray,
+    k_align: float,
+    rho_align: float,
+) -> np.ndarray:
+    """F_i^(align) = K_align (vbar_i - v_i), vbar_i the mean velocity of the teammates
+    perceived within rho_align [m/s^2] (beyond the paper: docs/theory.md, velocity alignment).
+
+    v, r: (..., 2) guardian i; r_nb, v_nb: (..., M, 2) neighbours j; nb_mask: (..., M) which
+    slots are teammates (the intruder never is). Zero when no teammate is within rho_align,
+    ||r_j - r_i|| <= rho_align as (A1)'s range test measures it. The sum runs slot by slot in
+    slot order and a masked slot adds an exact 0, so the agent's perceived bodies and the
+    engines' N+1 masked slots give the same bits.
+    """
+    v = np.asarray(v, dtype=float)
+    r = np.asarray(r, dtype=float)
+    r_nb = np.asarray(r_nb, dtype=float)
+    v_nb = np.asarray(v_nb, dtype=float)
+    d = r_nb - r[..., None, :]
+    near = np.asarray(nb_mask, dtype=bool) & (np.sqrt(_dot(d, d)) <= rho_align)
+    shape = np.broadcast_shapes(v.shape, r.shape, v_nb.shape[:-2] + (2,), near.shape[:-1] + (2,))
+    total = np.zeros(shape)
+    for j in range(near.shape[-1]):  # slot order: a fixed summation order
+        total = total + np.where(near[..., j, None], v_nb[..., j, :], 0.0)
+    count = np.count_nonzero(near, axis=-1).astype(float)[..., None]
+    mean = total / np.maximum(count, 1.0)
+    return np.where(count > 0, k_align * (mean - v), 0.0)  # F_align
+
+
 def damp_force(r: np.ndarray, v: np.ndarray, k_damp: float, r_max: float) -> np.ndarray:
     """F_i^(damp) of eq. (15): -K_damp v_i outside radius R_max, zero inside [m/s^2]."""
     r = np.asarray(r, dtype=float)
@@ -174,6 +207,10 @@ class LawParams:
     """a plug-in swarming law (`agent.laws`) in place of eq. (13)'s bracket; None: the paper's"""
     law_args: Any = None
     """its parameters"""
+    k_align: float = 0.0
+    """velocity-alignment gain [1/s] of `align_force`; 0: off"""
+    rho_align: float = 0.0
+    """its range [m] (gains.rho_align, or rho_a)"""
 
 
 def law_params(scenario: Scenario, h_des: float | None = ...) -> LawParams:
@@ -198,6 +235,8 @@ def law_params(scenario: Scenario, h_des: float | None = ...) -> LawParams:
         swarm_terms=scenario.swarm.formation is not Formation.STATIC,
         law=plug,
         law_args=plug_args,
+        k_align=g.k_align,
+        rho_align=g.rho_align if g.rho_align is not None else scenario.perception.rho_a,
     )
 
 
@@ -214,7 +253,8 @@ def guardian_accel(
 ) -> np.ndarray:
     """The commanded acceleration a_i of eq. (13) [m/s^2].
 
-    a_i = (1 - lambda_i)(F_center + F_damp + F_angular) + lambda_i F_pursuit + F_avoid.
+    a_i = (1 - lambda_i)(F_center + F_damp + F_angular + F_align) + lambda_i F_pursuit + F_avoid
+    (F_align, `align_force`, beyond the paper: only with k_align > 0).
 
     r, v: (..., 2) guardian i relative to O; lam: (...) 1 in the pursuit phase, 0 swarming;
     r_target, v_target: (..., 2) the target (any finite value where lam = 0); r_nb, v_nb,
@@ -235,6 +275,8 @@ def guardian_accel(
             swarm = swarm + damp_force(r, v, p.k_damp, p.r_max)  # eq. (15)
         if p.h_des is not None:
             swarm = swarm + angular_force(r, v, p.h_des)  # eq. (16)
+    if p.k_align > 0 and p.swarm_terms and r_nb is not None and np.size(r_nb) > 0:
+        swarm = swarm + align_force(v, r, r_nb, v_nb, nb_mask, p.k_align, p.rho_align)
     if np.all(lam == 0.0):  # nobody pursues: eq. (13) is the swarming bracket, bit for bit
         shape = np.broadcast_shapes(swarm.shape, lam.shape)
         a = swarm if swarm.shape == shape else np.broadcast_to(swarm, shape).copy()
@@ -255,6 +297,7 @@ def pursuit_gain_bound(u_max: float, rho_a: float) -> float:
 
 __all__ = [
     "LawParams",
+    "align_force",
     "angular_force",
     "avoid_force",
     "central_force",

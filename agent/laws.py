@@ -15,7 +15,12 @@ A law's `accel(r, v, nb, p, params)` gets the guardian's position and velocity, 
 teammates it perceives (`Neighbours`: (..., M, 2) positions and velocities and a (..., M) mask;
 None unless the law sets `neighbours = True`), the resolved gains `p` (`LawParams`) and its
 own parameters, and returns S_i, (..., 2) [m/s^2]. It must broadcast over the leading axes:
-the Monte Carlo engine calls it for (trials x guardians) at once.
+the Monte Carlo engine calls it for (trials x guardians) at once. A law with a `bind` gets its
+parameters resolved against the scenario once, where the scenario is loaded.
+
+The law ``shape`` (beyond the paper, `agent.shape_law`) ships with the project but is registered
+only by its entry point, as any plug-in is: it is built on `agent.control`, which imports this
+module, so it cannot be one of the `BUILTIN` ones found without the project installed.
 """
 
 from __future__ import annotations
@@ -58,10 +63,15 @@ class SwarmLaw:
     """a frozen dataclass that `[swarm] law_params` is built into"""
     neighbours: bool = False
     """whether `accel` reads the perceived teammates"""
+    bind: Callable[[Any, Any], Any] | None = None
+    """(params, scenario) -> what `accel` gets as its params (e.g. an orbit's shape turned into
+    its targets), run once by `resolve`; None: the params as built"""
 
 
 PAPER = SwarmLaw("paper", "eq. (13)'s bracket: F_center + F_damp + F_angular (eqs. 9, 15, 16)",
                  None)
+
+
 
 BUILTIN: dict[str, SwarmLaw] = {PAPER.name: PAPER}
 
@@ -86,4 +96,6 @@ def resolve(scenario) -> tuple[SwarmLaw | None, Any]:
         if w.law_params:
             raise ConfigError(f"swarm.law_params: the law {w.law!r} takes no parameters")
         return None, None
+    if found.bind is not None:
+        params = found.bind(params, scenario)
     return found, params

@@ -22,7 +22,7 @@ from agent.errors import ConfigError
 
 #: gains of `[gains]` that `mosquito param` may change while flying
 LIVE_GAINS = ("h_des", "c", "b", "k_center", "u_center", "u_center_per_h", "k_damp", "r_max",
-              "k_avoid")
+              "k_avoid", "k_align")
 
 
 @dataclass(frozen=True)

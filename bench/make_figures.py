@@ -9,6 +9,8 @@ Runs exactly the documented sweeps, through the same code as the CLI:
     mosquito sweep sensitivity --search --json DATA/sensitivity.json --plot IMG/sensitivity.png
     mosquito sweep fig5 --gamma 0.5 --v-hi 4 --json DATA/fig5_gamma0.5_wide.json
     mosquito sweep intruders --trials 500 --json DATA/intruders.json --plot IMG/intruders.png
+    mosquito sweep alignment --json DATA/alignment.json --plot IMG/alignment.png
+    mosquito sweep shape --json DATA/shape.json
 
 The JSON files (with their full configuration and seed) go to DATA (default docs/data: they are
 committed, so every number the README and docs/reproduction.md quote can be checked without a
@@ -34,9 +36,11 @@ RUNS = {
     "sensitivity": ["sensitivity", "--search"],
     "fig5_gamma0.5_wide": ["fig5", "--gamma", "0.5", "--v-hi", "4"],  # JSON only
     "intruders": ["intruders", "--trials", "500"],
+    "alignment": ["alignment"],
+    "shape": ["shape"],  # JSON only
 }
 #: runs whose JSON the report quotes but whose picture it does not show
-NO_PLOT = {"fig5_gamma0.5_wide"}
+NO_PLOT = {"fig5_gamma0.5_wide", "shape"}
 
 
 def main() -> int:

@@ -1,9 +1,9 @@
 """The tables of docs/reproduction.md (Fig. 5, Fig. 6, the two capture criteria, the sensitivity
-maps, several intruders), printed from the committed sweep results in docs/data, so that the
-report quotes the JSON and nothing else.
+maps, several intruders, velocity alignment), printed from the committed sweep results in
+docs/data, so that the report quotes the JSON and nothing else.
 
     .venv/bin/python bench/report_tables.py [--data docs/data]
-        [--only fig5 fig6 sensitivity intruders]
+        [--only fig5 fig6 sensitivity intruders alignment]
 
 tests/test_reproduction_data.py checks that every line this prints is in docs/reproduction.md.
 Regenerate the JSON itself with bench/make_figures.py (the commands are in the report).
@@ -239,6 +239,83 @@ def intruders_rows(r: dict, data: Path) -> list[str]:
     return [line for part in parts for line in (*part, "")][:-1]
 
 
+def alignment_rows(r: dict) -> list[str]:
+    """The velocity-alignment map: per (K_align, Gamma) P_capture [95 %] / P_align; P_capture
+    minus K_align = 0 on the same seeds; the swarm's energy and speed at the arrival window's
+    start over t = 0, and the largest 95 % half-widths."""
+    gam, rows = r["gamma"], range(len(r["gains"]))
+    orbit = "| orbit (R_min, v_max) | " + " | ".join(
+        f"{o['r_min']:.3f} m, {o['v_max']:.3f} m/s (Gamma {o['orbit_of_gamma']:g})"
+        for o in r["orbits"]) + " |"
+    cells = [*_gamma_head("K_align [1/s] \\ Gamma", gam), orbit,
+             *(f"| {r['gains'][i]:g} | " + " | ".join(
+                 f"{r['p_capture'][i][j]:.3f} {_ci(r['ci95_capture'][i][j])} / "
+                 f"{r['p_align'][i][j]:.3f}" for j in range(len(gam))) + " |" for i in rows)]
+    diff = [*_gamma_head("K_align [1/s] \\ Gamma", gam),
+            *(f"| {r['gains'][i]:g} | " + " | ".join(
+                _pm(r["diff_capture"][i][j]) for j in range(len(gam))) + " |"
+              for i in rows if r["gains"][i] != 0.0)]
+    energy = [*_gamma_head("K_align [1/s] \\ Gamma", gam),
+              "| t_in [s] | " + " | ".join(f"{t:g}" for t in r["t_s"][0]) + " |",
+              *(f"| {r['gains'][i]:g} | " + " | ".join(
+                  f"{r['energy_ratio'][i][j]:.3f} / {r['speed_ratio'][i][j]:.3f}"
+                  for j in range(len(gam))) + " |" for i in rows)]
+    half = {c: max((hi - lo) / 2 for row in r[f"ci95_{c}"] for lo, hi in row)
+            for c in ("capture", "align")}
+    note = (f"Largest 95 % half-width: {half['capture']:.3f} (P_capture), "
+            f"{half['align']:.3f} (P_align); {r['trials']} trials per cell, rho_align = "
+            f"{r['rho_align']:g} m.")
+    return [line for part in (cells, diff, energy, [note]) for line in (*part, "")][:-1]
+
+
+def _ms(d: dict) -> str:
+    return "-" if d["mean"] is None else f"{d['mean']:.3f} ± {d['std']:.3f}"
+
+
+def shape_tracking_rows(r: dict) -> list[str]:
+    """Commanded against achieved (eps, omega), mean ± std over the guardians."""
+    rows = ["| Gamma | commanded (eps, omega) | start | eq. (14) | achieved eps | achieved omega |",
+            "|---|---|---|---|---|---|"]
+    for c in r["tracking"]:
+        start = "rest" if c["start"] == "rest" else "Fig. 5 orbit ({:.3f}, {:.3f})".format(
+            c["start_orbit"]["eps"], c["start_orbit"]["omega"])
+        rows.append(f"| {c['gamma']:g} | ({c['eps']:.3f}, {c['omega']:.2f}) | {start} | "
+                    f"{'on' if c['avoid'] else 'off'} | {_ms(c['eps_achieved'])} | "
+                    f"{_ms(c['omega_achieved'])} |")
+    return rows
+
+
+def shape_capture_rows(r: dict) -> list[str]:
+    """P_capture / P_align of each variant, the committed Fig. 6 optimum's P beside."""
+    names = ("ideal", "shape_orbit", "shape_rest", "shape_rest_avoid")
+    rows = ["| alpha | Gamma | orbit (eps, omega) | fig6.json P_capture | paper law, ideal orbits"
+            " | shape, from the orbits | shape, from rest | shape, from rest, eq. (14) |",
+            "|---|---|---|---|---|---|---|---|"]
+    for c in r["capture"]:
+        m = c["committed"]
+        rows.append(f"| {c['alpha']:g} | {c['gamma']:g} | ({c['eps']:.3f}, {c['omega']:.2f}) | "
+                    f"{m['p']:.3f} ({m['k']}/{m['n']}) | " + " | ".join(
+                        f"{c[n]['p']:.3f} / {c[n]['p_align']:.3f}" for n in names) + " |")
+    return rows
+
+
+def shape_effect_rows(r: dict) -> list[str]:
+    """shape - ideal of P_capture, paired on the same seeds."""
+    names = ("shape_orbit", "shape_rest", "shape_rest_avoid")
+    rows = ["| alpha | Gamma | from the orbits | from rest | from rest, eq. (14) |",
+            "|---|---|---|---|---|"]
+    for c in r["capture"]:
+        rows.append(f"| {c['alpha']:g} | {c['gamma']:g} | " + " | ".join(
+            _pm(c[n]["minus_ideal"]) for n in names) + " |")
+    return rows
+
+
+def shape_rows(r: dict) -> list[str]:
+    """Every table of the orbit-shape section, blank-line separated."""
+    parts = [shape_tracking_rows(r), shape_capture_rows(r), shape_effect_rows(r)]
+    return [line for part in parts for line in (*part, "")][:-1]
+
+
 def load(data: Path, name: str) -> dict | None:
     path = data / f"{name}.json"
     return json.loads(path.read_text()) if path.exists() else None
@@ -259,14 +336,20 @@ def tables(data: Path, only: list[str] | None = None) -> dict[str, list[str]]:
     intr = load(data, "intruders")
     if intr and (not only or "intruders" in only):
         out["intruders"] = intruders_rows(intr, data)
+    align = load(data, "alignment")
+    if align and (not only or "alignment" in only):
+        out["alignment"] = alignment_rows(align)
+    shape = load(data, "shape")
+    if shape and (not only or "shape" in only):
+        out["shape"] = shape_rows(shape)
     return out
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=ROOT / "docs" / "data")
-    ap.add_argument("--only", nargs="*", choices=("fig5", "fig6", "sensitivity", "intruders"),
-                    default=None)
+    ap.add_argument("--only", nargs="*", choices=("fig5", "fig6", "sensitivity", "intruders",
+                                                  "alignment", "shape"), default=None)
     a = ap.parse_args()
     for name, rows in tables(a.data, a.only).items():
         print(f"<!-- {name}: bench/report_tables.py --only {name} -->")

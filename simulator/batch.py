@@ -225,7 +225,8 @@ def escape_rule(scenario: Scenario) -> str | None:
     at constant velocity. None: no such bound; such trials run to the horizon.
     """
     v, g = scenario.vehicle, scenario.gains
-    if v.delay_s > 0 or v.lag_s > 0 or v.accel_noise > 0 or g.k_avoid > 0:
+    if (v.delay_s > 0 or v.lag_s > 0 or v.accel_noise > 0 or g.k_avoid > 0
+            or g.k_align > 0):  # F_align exchanges energy between guardians
         return None
     if scenario.swarm.law != "paper":  # a plug-in law: no proof about its orbits
         return None
@@ -372,7 +373,8 @@ def _advance(scenario: Scenario, p: LawParams, live: _Live, r_t: np.ndarray,
     """
     st, v_t = live.state, live.v_t
     nb = (_neighbours(scenario, st.pos, st.vel, r_t, v_t, live.known)
-          if p.k_avoid > 0 or (p.law is not None and p.law.neighbours) else (None, None, None))
+          if p.k_avoid > 0 or p.k_align > 0 or (p.law is not None and p.law.neighbours)
+          else (None, None, None))
     chase = None
     if pairs[0].size:
         sub_nb = tuple(x[pairs] for x in nb) if nb[0] is not None else nb

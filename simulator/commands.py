@@ -60,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--swarm", required=True)
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the agents")
     p.add_argument("name", help="h_des, c, b, k_center, u_center, u_center_per_h, k_damp, "
-                   "r_max or k_avoid")
+                   "r_max, k_avoid or k_align")
     p.add_argument("value", help="a number, or none (h_des only)")
     add_transport_args(p)
     p.set_defaults(handler=_param)
@@ -155,7 +155,22 @@ def _register_sweep(subparsers: argparse._SubParsersAction) -> None:
                     "Fig. 6 optimum) per (N, Gamma)")
     _common(se, trials=1000, scenario="fig5")
     _register_intruders(sub)
+    _register_alignment(sub)
+    sh = sub.add_parser("shape", help="the shape law (issue 17): commanded vs achieved orbit "
+                        "shape (eps, omega), P_capture against the ideal Fig. 6 orbits",
+                        description="simulator/shape_control.py")
+    sh.add_argument("--gammas", type=_floats, default=None,
+                    help="comma subset of 0.3,0.5,0.7,0.9,1.1 (the tracked shapes)")
+    sh.add_argument("--track-trials", type=int, default=20, help="trials per tracking case")
+    _common(sh, trials=200, scenario="fig5")
+    sh.set_defaults(handler=_shape)
     p.set_defaults(handler=_sweep)
+
+
+def _shape(args: argparse.Namespace) -> int:
+    from simulator.shape_control import run
+
+    return run(args)
 
 
 def _intruders(args: argparse.Namespace) -> int:
@@ -193,6 +208,26 @@ def _register_intruders(sub: argparse._SubParsersAction) -> None:
                     "it to OUT as the other sweeps do")
     add_progress_args(it)
     it.set_defaults(handler=_intruders)
+
+
+def _alignment(args: argparse.Namespace) -> int:
+    from simulator.alignment import run
+
+    return run(args)
+
+
+def _register_alignment(sub: argparse._SubParsersAction) -> None:
+    al = sub.add_parser("alignment", help="velocity alignment before detection: P_capture and "
+                        "P_align over (k_align, Gamma) at the Fig. 5 optima (issue 17)",
+                        description="The Fig. 5 swarm with F_align = k_align (mean perceived "
+                        "teammate velocity - v) while swarming (simulator/alignment.py).")
+    al.add_argument("--gains", type=_floats, default=None,
+                    help="comma list of k_align [1/s], with 0 (0,0.25,0.5,1,2)")
+    al.add_argument("--gammas", type=_floats, default=None, help="comma list (0.3,0.5,0.9,1.2)")
+    al.add_argument("--rho-align", type=float, default=None,
+                    help="alignment range rho_align [m], 0 < rho_align <= rho_a (default rho_a)")
+    _common(al, trials=500, scenario="fig5")
+    al.set_defaults(handler=_alignment)
 
 
 def _optimum(p: argparse.ArgumentParser, *, fresh: int) -> None:

@@ -234,7 +234,8 @@ def _advance(scenario: Scenario, p: LawParams, st: VehicleState, ist: IntruderSt
     with the pursuers' targets among K intruders): one swarming call of `guardian_accel` over
     blocks of CHUNK_GUARDIANS guardians and one pursuit call (lambda = 1) for `pairs`."""
     nb = (_neighbours(scenario, st.pos, st.vel, ist)
-          if p.k_avoid > 0 or (p.law is not None and p.law.neighbours) else (None, None, None))
+          if p.k_avoid > 0 or p.k_align > 0 or (p.law is not None and p.law.neighbours)
+          else (None, None, None))
     chase = None
     if pairs[0].size:
         tg = target[pairs]

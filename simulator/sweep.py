@@ -106,11 +106,13 @@ class CellResult:
 
 
 def physics_key(sc: Scenario) -> Scenario:
-    """What `simulate` integrates: the scenario without the values that only set up trials."""
+    """What `simulate` integrates: the scenario without the values that only set up trials. A
+    plug-in swarming law may resolve its parameters against the whole scenario (a `bind`, e.g.
+    the shape law's orbit from v_T), so with one the intruder stays in the key."""
     swarm = dataclasses.replace(sc.swarm, **{k: None for k in ("r_min", "v_max", "eps", "omega")},
                                 ring_radius=1.0, spin=type(sc.swarm.spin).RANDOM)
-    return dataclasses.replace(sc, name="", seed=0, swarm=swarm,
-                               intruder=type(sc.intruder)(v_t=1.0))
+    intruder = sc.intruder if sc.swarm.law != "paper" else type(sc.intruder)(v_t=1.0)
+    return dataclasses.replace(sc, name="", seed=0, swarm=swarm, intruder=intruder)
 
 
 def cell_scenarios(base: Scenario, cells: Sequence[Mapping[str, Any]]) -> list[Scenario]:

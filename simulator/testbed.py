@@ -111,18 +111,20 @@ def closest_approach(scenario: Scenario, trials: Trials) -> np.ndarray:
     """(T,) each trial's smallest distance between the intruder and a swarming guardian [m],
     over the ticks t_k = k dt of the horizon, every guardian swarming all the while.
 
-    A guardian that has not met the intruder swarms, and with F_avoid off (or one guardian) its
-    motion depends on nothing else; so its path is this one up to its first encounter, and for
-    any rho >= rho_p the intruder came within rho of a guardian in the engine's run (at a tick)
-    iff `closest_approach <= rho`. The law of eq. (13) and the vehicle model are those of the
-    engine (`guardian_accel` swarming, `dynamics.step`), the distance the same bits. Needs no
-    acceleration noise (ConfigError otherwise).
+    A guardian that has not met the intruder swarms, and with F_avoid and F_align off (or one
+    guardian) its motion depends on nothing else; so its path is this one up to its first
+    encounter, and for any rho >= rho_p the intruder came within rho of a guardian in the
+    engine's run (at a tick) iff `closest_approach <= rho`. The law of eq. (13) and the vehicle
+    model are those of the engine (`guardian_accel` swarming, `dynamics.step`), the distance the
+    same bits. Needs no acceleration noise (ConfigError otherwise).
     """
     veh, dt = scenario.vehicle, scenario.timing.dt
-    if veh.accel_noise > 0 or (scenario.gains.k_avoid > 0 and scenario.swarm.n > 1):
-        raise ConfigError("closest_approach needs vehicle.accel_noise = 0 and, with several "
-                          "guardians, gains.k_avoid = 0")
     p = law_params(scenario)
+    coupled = p.k_avoid > 0 or p.k_align > 0 or (p.law is not None and p.law.neighbours)
+    if veh.accel_noise > 0 or (coupled and scenario.swarm.n > 1):
+        raise ConfigError("closest_approach needs vehicle.accel_noise = 0 and, with several "
+                          "guardians, guardians that do not react to each other (gains.k_avoid "
+                          "= 0, gains.k_align = 0, a swarming law without neighbours)")
     state = initial_state(trials.pos, trials.vel, veh, dt)
     best = np.full(len(trials.seeds), np.inf)
     for k in range(scenario.ticks):

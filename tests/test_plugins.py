@@ -39,6 +39,8 @@ DIST = "mosquito-example-plugin"
 #: a straight intruder is captured (K = 1); any seed must agree, this one shows both outcomes
 SEED = 6
 BUILTIN_STRATEGIES = ("decoy", "evasive", "offset", "straight", "weave")
+#: the project's own laws: `paper` (built in) and `shape` (registered by its entry point only)
+PROJECT_LAWS = ["paper", "shape"]
 
 
 def scenario_toml(strategy: str = "sprint", count: int = 2, params: str | None = "{ boost = 1.1 }"
@@ -159,7 +161,7 @@ def test_strategies_lists_the_plugins_with_their_distribution(plugin_env):
     assert set(BUILTIN_STRATEGIES) | {"sprint"} == set(strategies)
     assert {s["origin"] for n, s in strategies.items() if n != "sprint"} == {"mosquito-swarm"}
     assert strategies["decoy"]["bodies"] == 2 and strategies["evasive"]["reactive"] is True
-    assert set(swarm_laws) == {"paper", "ring"}
+    assert set(swarm_laws) == {"paper", "shape", "ring"}
     text = _cli("strategies", env=plugin_env)
     assert text.returncode == 0
     assert f"sprint  [{DIST}: mosquito_example_plugin.sprint:SPRINT]" in text.stdout
@@ -172,7 +174,7 @@ def test_the_venv_itself_is_untouched():
     assert done.returncode == 0, done.stderr
     data = json.loads(done.stdout)
     assert [s["name"] for s in data["intruders"]["strategies"]] == list(BUILTIN_STRATEGIES)
-    assert [w["name"] for w in data["laws"]["laws"]] == ["paper"]
+    assert [w["name"] for w in data["laws"]["laws"]] == PROJECT_LAWS
 
 
 def test_a_broken_plugin_is_one_line_naming_it_and_exit_2(monkeypatch, capsys):
@@ -398,4 +400,4 @@ def test_the_multi_engine_flies_the_plugin_strategy_as_the_processes_do(runs, pl
 def test_registries_of_this_process_are_the_builtins():
     """The session's plug-in lives on the children's PYTHONPATH only."""
     assert set(intruders.registry()) == set(BUILTIN_STRATEGIES)
-    assert set(laws.registry()) == {"paper"}
+    assert sorted(laws.registry()) == PROJECT_LAWS

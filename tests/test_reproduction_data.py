@@ -25,7 +25,7 @@ def _report_tables():
 
 
 @pytest.mark.parametrize("name", ["fig5_gamma0.5", "fig5_gamma0.9", "fig6", "testbed",
-                                  "intruders"])
+                                  "intruders", "alignment", "shape"])
 def test_committed_results_carry_their_configuration(name):
     r = json.loads((DATA / f"{name}.json").read_text())
     assert {"scenario", "seed", "trials", "seed_rule", "version", "options"} <= set(r)
@@ -35,7 +35,7 @@ def test_committed_results_carry_their_configuration(name):
 def test_every_quoted_table_is_the_committed_json():
     report = (ROOT / "docs" / "reproduction.md").read_text()
     tables = _report_tables().tables(DATA)
-    assert set(tables) == {"fig5", "fig6", "sensitivity", "intruders"}
+    assert set(tables) == {"fig5", "fig6", "sensitivity", "intruders", "alignment", "shape"}
     for name, rows in tables.items():
         for row in rows:
             assert row in report, f"docs/reproduction.md lacks this {name} row: {row}"
@@ -89,3 +89,46 @@ def test_the_intruder_study_flies_the_committed_fig5_optima_and_reproduces_them(
         assert (ref["r_min"], ref["v_max"], ref["seed"], ref["trials"]) == (
             r_min, v_max, f5["seed"], f5["trials"])
         assert ref["k_capture"] == b["k"] and ref["p_capture"] == b["p"]
+
+
+def test_the_alignment_map_flies_the_committed_fig5_optima_paired_on_common_seeds():
+    """Each Gamma's orbit is `study_orbit` (FIG5_OPTIMA) and every cell's overrides carry it
+    and its gain; every paired difference is the cell's P minus the K_align = 0 cell's."""
+    from simulator.intruder_study import study_orbit
+
+    r = json.loads((DATA / "alignment.json").read_text())
+    assert r["orbits"] == [study_orbit(g) for g in r["gamma"]]
+    assert 0.0 in r["gains"]
+    zero = r["gains"].index(0.0)
+    for c in r["cells"]:
+        i, j, ov = c["row"], c["column"], c["overrides"]
+        o = r["orbits"][j]
+        assert (ov["swarm.r_min"], ov["swarm.v_max"]) == (o["r_min"], o["v_max"])
+        assert (ov["gains.k_align"], ov["intruder.gamma"]) == (r["gains"][i], r["gamma"][j])
+        for crit in ("capture", "align"):
+            d = r[f"diff_{crit}"][i][j]
+            assert d["n"] == r["trials"]
+            assert d["difference"] == pytest.approx(r[f"p_{crit}"][i][j]
+                                                    - r[f"p_{crit}"][zero][j], abs=1e-12)
+
+
+def test_the_shape_study_flies_the_committed_fig6_optima_and_reproduces_them():
+    from simulator import shape_control as sh
+
+    r = json.loads((DATA / "shape.json").read_text())
+    f6 = json.loads((DATA / "fig6.json").read_text())
+    assert (r["seed"], r["trials"]) == (f6["seed"], f6["trials"]) == (sh.FIG6_SEED,
+                                                                      sh.FIG6_TRIALS)
+    for c in r["tracking"]:
+        assert (c["eps"], c["omega"]) == sh.FIG6_OPTIMA[c["gamma"]]
+        assert c["guardians"] == r["track_trials"] * r["n_guardians"]
+    for c in r["capture"]:
+        opt = sh.fig6_optimum(f6, c["alpha"], c["gamma"])
+        assert (c["eps"], c["omega"], c["r_min"], c["v_max"]) == (
+            opt["eps"], opt["omega"], opt["r_min"], opt["v_max"])
+        # the paper's law on the ideal orbits is the Fig. 6 sweep's cell: its committed P
+        assert c["ideal"]["k"] == opt["k"] == c["committed"]["k"]
+        for name in sh.CAPTURE_VARIANTS[1:]:
+            d = c[name]["minus_ideal"]
+            assert d["n"] == c["ideal"]["n"] == r["trials"]
+            assert abs(d["difference"] - (c[name]["p"] - c["ideal"]["p"])) < 1e-12

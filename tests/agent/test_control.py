@@ -349,6 +349,7 @@ CONTROL_EQUATIONS = {
     "pursuit_beta": "eq. (5)",
     "pursuit_force": "eq. (5)",
     "central_force": "eq. (9)",
+    "align_force": "docs/theory.md",  # beyond the paper
     "avoid_force": "eq. (14)",
     "damp_force": "eq. (15)",
     "angular_force": "eq. (16)",
