@@ -205,12 +205,9 @@ def plot(r: Mapping[str, Any], path: str | Path) -> Path:
     axes[0].legend(fontsize=7)
     fig.suptitle(f"N = {r['n_guardians']} at the Fig. 5 optima, rho_align = {r['rho_align']:g} "
                  f"m, {r['trials']} trials/cell, 95 % intervals", fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    from simulator.sweep_plot import save_figure
+
+    return save_figure(fig, path)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -288,12 +288,9 @@ def plot(r: Mapping[str, Any], path: str | Path) -> Path:
     fig.suptitle(f"N = {r['n_guardians']} at the Fig. 5 optima, {r['trials']} trials/cell: "
                  "P(every intruder captured) solid, P(at least one) dotted (Definition 1)",
                  fontsize=8.5)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    from simulator.sweep_plot import save_figure
+
+    return save_figure(fig, path)
 
 
 def run(args: argparse.Namespace) -> int:

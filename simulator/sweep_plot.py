@@ -43,7 +43,7 @@ def fig5(result: dict[str, Any], path: str | Path) -> Path:
         _fig5_panel(fig, ax, result, key, result[best], label)
     fig.suptitle(f"Fig. 5: N = {result['n_guardians']}, α = {result['alpha']:.2g}, "
                  f"Γ = {result['gamma']:.2g}, {result['trials']} trials/cell", fontsize=9)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _fig5_panel(fig, ax, result: dict[str, Any], key: str, b: dict[str, Any],
@@ -118,7 +118,7 @@ def fig6(result: dict[str, Any], path: str | Path) -> Path:
                  f"{len(result['eps'])} x {len(result['omega'])} orbits (ε, ω) per point, "
                  f"optima re-run on {result['fresh_trials']} fresh seeds", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _testbed_dt(ax, rows: list[dict[str, Any]], latency: float, paper: float) -> None:
@@ -216,10 +216,11 @@ def testbed(result: dict[str, Any], path: str | Path) -> Path:
     ax2.set_title(f"one swarming guardian, Γ = {result['swarm_gamma']} "
                   f"(v_T = {result['swarm_v_t']:.2f} m/s)", fontsize=9)
     ax2.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
-def _save(fig, path: str | Path) -> Path:
+def save_figure(fig, path: str | Path) -> Path:
+    """Lay out, write (creating its folder) and close a figure; every sweep's plot ends here."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
@@ -260,4 +261,4 @@ def sensitivity(result: dict[str, Any], path: str | Path) -> Path:
             fig.colorbar(mesh, ax=ax, fraction=0.05)
     fig.suptitle(f"Sensitivity at Fig. 6's optimal orbits (α = {result['alpha']:.2g}), "
                  f"{result['trials']} trials/cell; ∅: v_max < v_T − v0", fontsize=9)
-    return _save(fig, path)
+    return save_figure(fig, path)
