@@ -199,3 +199,29 @@ def still_running(seen: set[tuple[int, str]]) -> set[tuple[int, str]]:
         if stat is not None and stat[0] != "Z" and stat[19] == start:
             out.add((pid, start))
     return out
+
+
+def run_and_verify(scenario: Path | str, seed: int, record: Path, swarm: str,
+                   *extra: str, timeout: float = 180) -> tuple[dict, dict]:
+    """`mosquito run --scenario S --seed K --record R --json` in lockstep (or with `extra`
+    flags), then `mosquito verify R --json`, as a user runs them; asserts both succeed and
+    verify found the recording bit for bit; returns (the run's summary, verify's report).
+    Every process is cleaned up, even when an assertion fails."""
+    import json
+
+    procs = Procs()
+    try:
+        p = procs.start(["agent.cli", "run", "--scenario", str(scenario), "--seed", str(seed),
+                         "--record", str(record), "--json", "--swarm", swarm, *extra])
+        out, err = p.communicate(timeout=timeout)
+        assert p.returncode == 0, err.decode()[-3000:]
+        lines = [ln for ln in out.decode().splitlines() if ln.startswith("{")]
+        summary = json.loads(lines[-1])
+        v = procs.start(["agent.cli", "verify", str(record), "--json"])
+        vout, verr = v.communicate(timeout=timeout)
+    finally:
+        procs.close()
+    assert v.returncode == 0, (vout + verr).decode()[-3000:]
+    report = json.loads(vout)
+    assert report["ok"] is True
+    return summary, report

@@ -4,7 +4,6 @@ orbit of eq. (9), it converges there from rest, broadcasts, runs in the agent pr
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ from agent.control import central_force, law_params
 from agent.errors import ConfigError
 from simulator.batch import run_batch, trial_seeds
 from simulator.shape_control import track
-from tests.support import Procs, unique_swarm
+from tests.support import run_and_verify, unique_swarm
 
 
 def _scenario(eps: float, omega: float, **extra):
@@ -148,12 +147,6 @@ def test_it_is_registered_by_its_entry_point():
 SEED = 4
 
 
-def _mosquito(procs: Procs, *args: str, timeout: float = 120) -> tuple[int, str, str]:
-    p = procs.start(["agent.cli", *args])
-    out, err = p.communicate(timeout=timeout)
-    return p.returncode, out.decode(), err.decode()
-
-
 @pytest.mark.slow
 def test_a_lockstep_run_flies_it_records_and_verifies_bit_for_bit(tmp_path: Path):
     sc = _scenario(0.45, 0.8, **{"swarm.n": 5, "timing.duration_s": 6.0,
@@ -161,19 +154,7 @@ def test_a_lockstep_run_flies_it_records_and_verifies_bit_for_bit(tmp_path: Path
                                  "gains.k_avoid": 0.01, "gains.rho_avoid": 0.2})
     path = tmp_path / "shape.toml"
     path.write_text(scenario_toml(sc))
-    rec = tmp_path / "shape.mcap"
-    procs = Procs()
-    try:
-        rc, out, err = _mosquito(procs, "run", "--scenario", str(path), "--seed", str(SEED),
-                                 "--record", str(rec), "--json", "--swarm",
-                                 unique_swarm("shape-law"))
-        assert rc == 0, err[-3000:]
-        summary = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])
-        rc, vout, verr = _mosquito(procs, "verify", str(rec), "--json")
-    finally:
-        procs.close()
-    assert rc == 0, (vout + verr)[-3000:]
-    assert json.loads(vout)["ok"] is True
+    summary, _ = run_and_verify(path, SEED, tmp_path / "shape.mcap", unique_swarm("shape-law"))
     assert summary["ticks"] == 300
     # the processes and the Monte Carlo engine fly the same law
     mc = run_batch(load_scenario(path), np.array([SEED]))

@@ -5,7 +5,6 @@ K_align = 0 on the same seeds."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,7 @@ import pytest
 
 from agent.config import load_scenario, scenario_toml
 from simulator import alignment, batch, multi
-from tests.support import Procs, unique_swarm
+from tests.support import run_and_verify, unique_swarm
 
 ALIGN = {"gains.k_align": 1.5, "gains.rho_align": 0.8}
 
@@ -79,12 +78,6 @@ def test_the_map_refuses_bad_axes():
                                 workers=1)
 
 
-def _mosquito(procs: Procs, *args: str, timeout: float = 180) -> tuple[int, str, str]:
-    p = procs.start(["agent.cli", *args])
-    out, err = p.communicate(timeout=timeout)
-    return p.returncode, out.decode(), err.decode()
-
-
 #: a seed on which alignment changes the capture: guardian 3 at 4.12 s, not guardian 0 at 4.34 s
 LOCKSTEP_SEED = 37
 
@@ -97,19 +90,8 @@ def test_a_lockstep_run_with_alignment_records_and_verifies_bit_for_bit(tmp_path
     sc = _fig5(**ALIGN, **{"timing.duration_s": 5.0})
     path = tmp_path / "align.toml"
     path.write_text(scenario_toml(sc))
-    rec = tmp_path / "align.mcap"
-    procs = Procs()
-    try:
-        rc, out, err = _mosquito(procs, "run", "--scenario", str(path), "--seed",
-                                 str(LOCKSTEP_SEED), "--record", str(rec), "--json", "--swarm",
-                                 unique_swarm("align"))
-        assert rc == 0, err[-3000:]
-        summary = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])
-        rc, vout, verr = _mosquito(procs, "verify", str(rec), "--json")
-    finally:
-        procs.close()
-    assert rc == 0, (vout + verr)[-3000:]
-    assert json.loads(vout)["ok"] is True
+    summary, _ = run_and_verify(path, LOCKSTEP_SEED, tmp_path / "align.mcap",
+                                unique_swarm("align"))
     seeds = np.array([LOCKSTEP_SEED])
     mc = batch.run_batch(sc, seeds)
     plain = batch.run_batch(_fig5(**{"timing.duration_s": 5.0}), seeds)

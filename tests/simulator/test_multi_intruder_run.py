@@ -7,7 +7,6 @@ The scenario has two waves (`[[intruder]]` tables): an evasive pair, then a deco
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ import pytest
 from agent.config import load_scenario, scenario_from_dict, scenario_toml
 from agent.messages import INTRUDER_ID
 from simulator.multi import simulate_multi
-from tests.support import Procs, unique_swarm
+from tests.support import run_and_verify, unique_swarm
 
 pytestmark = pytest.mark.slow  # multi-process runs
 
@@ -35,12 +34,6 @@ def _waves(tmp: Path) -> Path:
     return path
 
 
-def _mosquito(procs: Procs, *args: str, timeout: float = 180) -> tuple[int, str, str]:
-    p = procs.start(["agent.cli", *args])
-    out, err = p.communicate(timeout=timeout)
-    return p.returncode, out.decode(), err.decode()
-
-
 @pytest.fixture(scope="module")
 def waves(tmp_path_factory) -> Path:
     return _waves(tmp_path_factory.mktemp("waves"))
@@ -48,27 +41,15 @@ def waves(tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_two_waves_run_record_and_verify_bit_for_bit(waves, tmp_path, mode):
-    rec = tmp_path / f"{mode}.mcap"
-    procs = Procs()
-    try:
-        # real time: the first wave only (6 s of wall clock); lockstep: both
-        extra = ["--realtime", "--duration", "6"] if mode == "realtime" else []
-        rc, out, err = _mosquito(procs, "run", "--scenario", str(waves), "--seed", str(SEED),
-                                 "--record", str(rec), "--json", "--swarm",
-                                 unique_swarm(f"waves-{mode[:4]}"), *extra)
-        assert rc == 0, err[-3000:]
-        summary = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])
-        rc, vout, verr = _mosquito(procs, "verify", str(rec), "--json")
-    finally:
-        procs.close()
+    # real time: the first wave only (6 s of wall clock); lockstep: both
+    extra = ["--realtime", "--duration", "6"] if mode == "realtime" else []
+    summary, _ = run_and_verify(waves, SEED, tmp_path / f"{mode}.mcap",
+                                unique_swarm(f"waves-{mode[:4]}"), *extra)
     per = summary["intruders"]
     assert summary["ticks"] == (300 if mode == "realtime" else 450)
     assert [o["id"] for o in per] == [INTRUDER_ID + j for j in range(4)]
     assert [o["strategy"] for o in per] == ["evasive", "evasive", "decoy", "decoy"]
     assert summary["captured_count"] == sum(o["captured"] for o in per)
-    assert rc == 0, (vout + verr)[-3000:]
-    report = json.loads(vout)
-    assert report["ok"] is True
     if mode == "lockstep":
         # the processes and the Monte Carlo engine agree, intruder by intruder
         sc = load_scenario(waves, {"seed": SEED})
