@@ -156,8 +156,8 @@ def _register_sweep(subparsers: argparse._SubParsersAction) -> None:
     _common(se, trials=1000, scenario="fig5")
     _register_intruders(sub)
     _register_alignment(sub)
-    sh = sub.add_parser("shape", help="the shape law (issue 17): commanded vs achieved orbit "
-                        "shape (eps, omega), P_capture against the ideal Fig. 6 orbits",
+    sh = sub.add_parser("shape", help="the shape law (beyond the paper): commanded vs achieved "
+                        "orbit shape (eps, omega), P_capture against the ideal Fig. 6 orbits",
                         description="simulator/shape_control.py")
     sh.add_argument("--gammas", type=_floats, default=None,
                     help="comma subset of 0.3,0.5,0.7,0.9,1.1 (the tracked shapes)")
@@ -180,10 +180,8 @@ def _intruders(args: argparse.Namespace) -> int:
 
 
 def _register_intruders(sub: argparse._SubParsersAction) -> None:
-    from agent.progress import add_progress_args
-
-    it = sub.add_parser("intruders", help="several intruders: P(all), P(any) and the fraction "
-                        "captured over K, strategy, Gamma and the assignment rule (issue 16)",
+    it = sub.add_parser("intruders", help="several intruders (beyond the paper): P(all), P(any) "
+                        "and the fraction captured over K, strategy, Gamma and the rule",
                         description="The Fig. 5 swarm at the committed Fig. 5 optima against K "
                         "intruders of each strategy (simulator/intruder_study.py).")
     it.add_argument("--ks", type=_floats, default=None, help="comma list of K (1,2,3,4); a "
@@ -194,19 +192,9 @@ def _register_intruders(sub: argparse._SubParsersAction) -> None:
     it.add_argument("--gammas", type=_floats, default=None, help="comma list (0.3,0.5,0.9,1.2)")
     it.add_argument("--assignments", type=_names, default=None,
                     help="comma list of rules (none,nearer)")
-    it.add_argument("--trials", type=int, default=400, help="trials per cell (400)")
-    it.add_argument("--seed", type=int, default=0, help="trial k uses seed + k (default 0)")
-    it.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    it.add_argument("--scenario", default="fig5", help="base preset or TOML file (fig5)")
-    it.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a scenario value, e.g. gains.b=5 (repeatable)")
+    _common(it, trials=400, scenario="fig5")
     it.add_argument("--out", type=Path, default=None, metavar="JSON",
                     help="write the result (with its full configuration and seed) here")
-    it.add_argument("--plot", type=Path, default=None, metavar="PNG", help="draw the figure")
-    it.add_argument("--json", dest="json_out", nargs="?", const="-", default=None,
-                    metavar="OUT", help="print the result as JSON (no OUT, or '-'), or write "
-                    "it to OUT as the other sweeps do")
-    add_progress_args(it)
     it.set_defaults(handler=_intruders)
 
 
@@ -218,7 +206,7 @@ def _alignment(args: argparse.Namespace) -> int:
 
 def _register_alignment(sub: argparse._SubParsersAction) -> None:
     al = sub.add_parser("alignment", help="velocity alignment before detection: P_capture and "
-                        "P_align over (k_align, Gamma) at the Fig. 5 optima (issue 17)",
+                        "P_align over (k_align, Gamma) at the Fig. 5 optima (beyond the paper)",
                         description="The Fig. 5 swarm with F_align = k_align (mean perceived "
                         "teammate velocity - v) while swarming (simulator/alignment.py).")
     al.add_argument("--gains", type=_floats, default=None,
@@ -247,9 +235,9 @@ def _common(p: argparse.ArgumentParser, *, trials: int, scenario: str) -> None:
     p.add_argument("--scenario", default=scenario, help=f"base preset or TOML file ({scenario})")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. gains.b=5 (repeatable)")
-    p.add_argument("--json", dest="json_out", type=Path, default=None, metavar="OUT",
-                   help="write the result (with its full configuration and seed) here; '-' "
-                   "for stdout")
+    p.add_argument("--json", dest="json_out", type=Path, nargs="?", const=Path("-"),
+                   default=None, metavar="OUT", help="write the result (with its full "
+                   "configuration and seed) here; '-' or no OUT: print it")
     p.add_argument("--plot", type=Path, default=None, metavar="PNG", help="draw the figure")
     from agent.progress import add_progress_args
 

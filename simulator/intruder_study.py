@@ -87,8 +87,9 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def run_study_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *, trials: int,
-                    seed: int, workers: int | None = None, progress: bool | None = None,
-                    desc: str = "intruders") -> list[dict[str, np.ndarray]]:
+                    seed: int, workers: int | None = None, dask: str | None = None,
+                    progress: bool | None = None, desc: str = "intruders"
+                    ) -> list[dict[str, np.ndarray]]:
     """Each cell's (trials, bodies) `captured` and `aligned` arrays in seed order, and the
     `t_capture` of every body [s] (NaN: not captured)."""
     from agent.progress import bar
@@ -105,7 +106,7 @@ def run_study_cells(base: Scenario, cells: Sequence[Mapping[str, Any]], *, trial
                     "aligned": np.zeros((trials, kb), dtype=bool),
                     "t_capture": np.full((trials, kb), np.nan)})
     with bar(trials * len(cells), desc, "trial", enabled=progress) as b:
-        for _task, res in execute(run_task, tasks, workers):
+        for _task, res in execute(run_task, tasks, workers, dask):
             b.update(len(res["captured"]))
             sl = slice(res["start"], res["start"] + len(res["captured"]))
             for key in ("captured", "aligned", "t_capture"):
@@ -197,7 +198,7 @@ def intruder_study(*, ks: Sequence[int] = STUDY_KS,
                    assignments: Sequence[str] = STUDY_ASSIGNMENTS, trials: int = 400,
                    seed: int = 0, base: Scenario | None = None, hold_s: float = FIG_HOLD_S,
                    with_reference: bool = True, workers: int | None = None,
-                   progress: bool | None = None) -> dict[str, Any]:
+                   dask: str | None = None, progress: bool | None = None) -> dict[str, Any]:
     """Every (Gamma, K, strategy, rule) cell, the rule's paired effect, and `reference`; a
     JSON-safe dict with the full configuration."""
     _check(ks, strategies, gammas, assignments, trials, seed)
@@ -206,7 +207,7 @@ def intruder_study(*, ks: Sequence[int] = STUDY_KS,
     keys = [(float(g), int(k), s, a) for g in gammas for k in ks for s in strategies
             for a in assignments]
     cells = [study_cell(base, g, k, s, a, hold_s) for g, k, s, a in keys]
-    run = {"workers": workers, "progress": progress}
+    run = {"workers": workers, "dask": dask, "progress": progress}
     res = run_study_cells(base, cells, trials=trials, seed=seed, **run)
     params = {s: dataclasses.asdict(intruder_specs(with_overrides(base, {
         "intruder.strategy": s, "intruder.params": {}}))[0].params) for s in strategies}
@@ -304,12 +305,12 @@ def run(args: argparse.Namespace) -> int:
     pick = {k: v for k, v in (("ks", args.ks), ("strategies", args.strategies),
                               ("gammas", args.gammas), ("assignments", args.assignments))
             if v is not None}
-    stdout = args.json_out == "-"
-    out = Path(args.json_out) if args.json_out not in (None, "-") else args.out
+    stdout = args.json_out is not None and str(args.json_out) == "-"
+    out = Path(args.json_out) if args.json_out is not None and not stdout else args.out
     if args.out is not None and out != args.out:
         raise ConfigError(f"--out {args.out} and --json {args.json_out}: give one file")
     result = intruder_study(trials=args.trials, seed=args.seed, base=base, workers=args.workers,
-                            progress=False if stdout else args.progress, **pick)
+                            dask=args.dask, progress=False if stdout else args.progress, **pick)
     result["options"] = {k: (str(v) if isinstance(v, Path) else v)
                          for k, v in vars(args).items() if k != "handler"}
     text = json.dumps(result, indent=1, allow_nan=False)

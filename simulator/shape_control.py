@@ -201,8 +201,8 @@ def _distinct_physics(base: Scenario, ovs: Sequence[Mapping[str, Any]]) -> None:
 
 
 def capture(base: Scenario, fig6: Mapping[str, Any], *, cells: Sequence[tuple[float, float]],
-            trials: int, seed: int, workers: int | None = None, progress: bool | None = None
-            ) -> list[dict[str, Any]]:
+            trials: int, seed: int, workers: int | None = None, dask: str | None = None,
+            progress: bool | None = None) -> list[dict[str, Any]]:
     """Both criteria of every variant of every cell, and shape - ideal paired on the seeds."""
     from simulator.sweep import run_cells
 
@@ -213,7 +213,8 @@ def capture(base: Scenario, fig6: Mapping[str, Any], *, cells: Sequence[tuple[fl
             ovs.append(ov)
     _distinct_physics(base, ovs)
     res = dict(zip(keys, run_cells(base, ovs, trials=trials, seed=seed, align=True,
-                                   workers=workers, progress=progress, desc="shape"),
+                                   workers=workers, dask=dask, progress=progress,
+                                   desc="shape"),
                    strict=True))
     out = []
     for a, g in cells:
@@ -238,7 +239,7 @@ def shape_study(*, base: Scenario | None = None, gammas: Sequence[float] = tuple
                 track_trials: int = TRACK_TRIALS, cells: Sequence[tuple[float, float]] =
                 CAPTURE_CELLS, trials: int = FIG6_TRIALS, seed: int = FIG6_SEED,
                 fig6: Mapping[str, Any] | None = None, workers: int | None = None,
-                progress: bool | None = None) -> dict[str, Any]:
+                dask: str | None = None, progress: bool | None = None) -> dict[str, Any]:
     """Both measurements as one JSON-safe dict with its full configuration."""
     bad = [g for g in gammas if g not in FIG6_OPTIMA]
     if bad:
@@ -256,7 +257,7 @@ def shape_study(*, base: Scenario | None = None, gammas: Sequence[float] = tuple
             raise ConfigError(f"(alpha, Gamma) = ({a}, {g}) is not a cell of fig6.json")
     tr = tracking(base, gammas=gammas, trials=track_trials, seed=seed)
     cap = capture(base, fig6, cells=cells, trials=trials, seed=seed, workers=workers,
-                  progress=progress)
+                  dask=dask, progress=progress)
     elapsed = time.perf_counter() - started
     return {"figure": "shape", "n_guardians": base.swarm.n, "gammas": [float(g) for g in gammas],
             "tracking": tr, "capture": cap, "settle_s": SETTLE_S,
@@ -296,7 +297,8 @@ def run(args: argparse.Namespace) -> int:
     base = load_scenario(args.scenario, parse_overrides(args.overrides))
     pick = {"gammas": args.gammas} if args.gammas else {}
     result = shape_study(base=base, track_trials=args.track_trials, trials=args.trials,
-                         seed=args.seed, workers=args.workers, progress=args.progress, **pick)
+                         seed=args.seed, workers=args.workers, dask=args.dask,
+                         progress=args.progress, **pick)
     result["options"] = {k: (str(v) if isinstance(v, Path) else v)
                          for k, v in vars(args).items() if k != "handler"}
     text = json.dumps(result, indent=1, allow_nan=False)
